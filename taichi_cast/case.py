@@ -14,7 +14,7 @@ from typing import Any, Literal, Optional
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import CaseError
-from .materials import FLUID_PRESETS, PRESETS, Material
+from .materials import ABSOLUTE_ZERO_C, FLUID_PRESETS, PRESETS, Material, enthalpy, phase_law
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -22,7 +22,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SCHEMA_VERSION = 1
-ABSOLUTE_ZERO_C = -273.15
+FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 
 
 class _Strict(BaseModel):
@@ -34,9 +34,13 @@ class Domain(_Strict):
     upper: list[float] = Field(description="upper corner, m")
     walls: Literal["box", "none"] = Field(
         "box", description="'box' lines every face with wall particles just outside the box")
+    wall_faces: Optional[list[Literal["-x", "+x", "-y", "+y", "-z", "+z"]]] = Field(
+        None, description="faces of the box that get walls (default all), e.g. ['-z'] for a "
+                          "floor only")
     wall_layers: Optional[int] = Field(
-        None, ge=1, le=10,
-        description="layers of wall particles; default covers the kernel support")
+        None, ge=1, le=60,
+        description="layers of wall particles; default covers the kernel support. A thermal "
+                    "mould needs as many as the heat penetrates (sqrt(alpha t) / dx)")
 
 
 class SPHSettings(_Strict):
@@ -62,38 +66,115 @@ class SPHSettings(_Strict):
         8, ge=1, le=1000, description="reorder particle data by cell every N steps")
 
 
+def _above_absolute_zero(v: Optional[float]) -> Optional[float]:
+    if v is not None and v <= ABSOLUTE_ZERO_C:
+        raise ValueError(f"{v} deg C is below absolute zero ({ABSOLUTE_ZERO_C} deg C)")
+    return v
+
+
+class MaterialSpec(_Strict):
+    """A custom material, or a preset with some values changed (`base`)."""
+    base: Optional[str] = Field(None, description="preset to start from: " + ", ".join(PRESETS))
+    density: Optional[float] = Field(None, description="kg/m^3 (of the liquid for a melt)")
+    viscosity: Optional[float] = Field(None, description="Pa s; > 0 makes it a melt")
+    conductivity: Optional[float] = Field(None, description="W/m/K (of the liquid for a melt)")
+    specific_heat: Optional[float] = Field(None, description="J/kg/K (of the liquid for a melt)")
+    conductivity_solid: Optional[float] = Field(None, description="W/m/K of the solid")
+    specific_heat_solid: Optional[float] = Field(None, description="J/kg/K of the solid")
+    liquidus: Optional[float] = Field(None, description="deg C")
+    solidus: Optional[float] = Field(None, description="deg C (= liquidus for a pure metal)")
+    latent_heat: Optional[float] = Field(None, description="J/kg")
+    critical_solid_fraction: Optional[float] = Field(
+        None, description="f_s at which a melt particle touching solid becomes rigid")
+
+    @field_validator("base")
+    @classmethod
+    def _known_base(cls, v):
+        if v is not None and v not in PRESETS:
+            near = difflib.get_close_matches(v, PRESETS, n=1)
+            hint = f" Did you mean '{near[0]}'?" if near else ""
+            raise ValueError(f"unknown preset '{v}'; presets are {', '.join(PRESETS)}.{hint}")
+        return v
+
+    def build(self, name: str) -> Material:
+        values = self.model_dump(exclude_none=True, exclude={"base"})
+        if self.base is not None:
+            return PRESETS[self.base].with_overrides(name=name, **values)
+        if "density" not in values:
+            raise ValueError(f"materials.{name} has no base preset, so it needs at least "
+                             f"'density' (and conductivity, specific_heat)")
+        return Material(name=name, **values)
+
+
 class FluidBlock(_Strict):
-    material: str = Field(description="a preset: " + ", ".join(FLUID_PRESETS))
+    material: str = Field(description="a melt preset (" + ", ".join(FLUID_PRESETS)
+                                      + ") or a [materials] entry with a viscosity")
     lower: list[float]
     upper: list[float]
-    temperature: float = Field(20.0, description="initial temperature, deg C")
+    temperature: Optional[float] = Field(
+        None, description="initial (pour) temperature, deg C; default 20 where the material "
+                          "is liquid at 20 deg C")
     velocity: Optional[list[float]] = Field(None, description="initial velocity, m/s")
     density: Optional[float] = Field(None, gt=0, description="override of rho0, kg/m^3")
     viscosity: Optional[float] = Field(None, ge=0, description="override of mu, Pa s")
 
-    @field_validator("material")
-    @classmethod
-    def _known_material(cls, v: str) -> str:
-        if v not in FLUID_PRESETS:
-            near = difflib.get_close_matches(v, FLUID_PRESETS, n=1)
-            hint = f" Did you mean '{near[0]}'?" if near else ""
-            raise ValueError(f"unknown material '{v}'; presets are {', '.join(FLUID_PRESETS)}.{hint}")
-        return v
-
     @field_validator("temperature")
     @classmethod
-    def _above_zero(cls, v: float) -> float:
-        if v <= ABSOLUTE_ZERO_C:
-            raise ValueError(f"{v} deg C is below absolute zero ({ABSOLUTE_ZERO_C} deg C)")
-        return v
+    def _temperature(cls, v):
+        return _above_absolute_zero(v)
 
-    def resolved_material(self) -> Material:
-        return PRESETS[self.material].with_overrides(density=self.density,
-                                                     viscosity=self.viscosity)
+    def resolved_material(self, case: "Case") -> Material:
+        return case.material(self.material).with_overrides(density=self.density,
+                                                           viscosity=self.viscosity)
+
+
+class Mould(_Strict):
+    """Thermal description of the walls (the box walls now; STL moulds later)."""
+    material: str = Field(description="mould material: a preset (" + ", ".join(PRESETS)
+                                      + ") or a [materials] entry")
+    temperature: float = Field(20.0, description="initial mould temperature, deg C")
+    exterior: Literal["adiabatic", "fixed", "convection"] = Field(
+        "adiabatic", description="outer surface: no flux | held at exterior_temperature | "
+                                 "convection to exterior_temperature with exterior_htc")
+    exterior_temperature: float = Field(20.0, description="ambient / fixed temperature, deg C")
+    exterior_htc: Optional[float] = Field(
+        None, gt=0, description="W/m^2/K, for exterior = 'convection' (still air ~5-25)")
+    interface_htc: Optional[float] = Field(
+        None, gt=0, description="metal/mould heat-transfer coefficient, W/m^2/K (sand ~400-800, "
+                                "metal dies ~1000-5000); default: perfect contact")
+
+    @field_validator("temperature", "exterior_temperature")
+    @classmethod
+    def _temperature(cls, v):
+        return _above_absolute_zero(v)
+
+    @model_validator(mode="after")
+    def _needs_htc(self) -> "Mould":
+        if self.exterior == "convection" and self.exterior_htc is None:
+            raise ValueError("mould.exterior = 'convection' needs mould.exterior_htc (W/m^2/K, "
+                             "for example 10 for still air)")
+        return self
+
+
+class Thermal(_Strict):
+    enabled: bool = Field(True, description="heat conduction (eq. 24) and solidification")
+    diffusion_number: float = Field(
+        0.1, gt=0.0, le=0.25, description="dt <= diffusion_number * rho c_p h^2 / k")
+    heat_only: Literal["after_rest", "from_start", "never"] = Field(
+        "after_rest", description="when flow stops and only conduction is computed, with the "
+                                  "diffusion time step: once the melt has come to rest (or at "
+                                  "max_flow_time), from the start (instant fill), or never")
+    rest_speed: float = Field(0.05, gt=0.0, description="melt at rest below this speed, m/s")
+    rest_time: float = Field(0.1, ge=0.0, description="... for this long, s")
+    max_flow_time: Optional[float] = Field(
+        None, gt=0.0, description="switch to heat-only at this time even if still moving, s")
+    stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
 
 
 class Output(_Strict):
     fps: float = Field(50.0, gt=0, le=100000, description="snapshot frames per simulated second")
+    heat_frame_interval: float = Field(
+        1.0, gt=0, description="simulated seconds between frames in the heat-only stage")
 
 
 class Case(_Strict):
@@ -106,6 +187,11 @@ class Case(_Strict):
     domain: Domain
     sph: SPHSettings
     fluid: list[FluidBlock] = Field(min_length=1)
+    materials: dict[str, MaterialSpec] = Field(
+        default_factory=dict, description="custom materials by name, usable as fluid or mould")
+    mould: Optional[Mould] = Field(None, description="thermal mould; without it walls are "
+                                                     "adiabatic")
+    thermal: Thermal = Thermal()
     output: Output = Output()
 
     @field_validator("schema_version")
@@ -149,6 +235,61 @@ class Case(_Strict):
                 raise ValueError(f"fluid[{k}] is thinner than one particle spacing ({dx} m) on "
                                  f"some axis, so it would hold no particles: enlarge it or reduce "
                                  f"sph.spacing")
+        if self.domain.wall_faces is not None:
+            bad = [f for f in self.domain.wall_faces if FACES.index(f) >= 2 * d]
+            if bad:
+                raise ValueError(f"domain.wall_faces {bad} do not exist in {d}D; use "
+                                 f"{list(FACES[:2 * d])}")
+        return self
+
+    @model_validator(mode="after")
+    def _materials_and_temperatures(self) -> "Case":
+        problems = []
+        for name, spec in self.materials.items():
+            try:
+                mat = spec.build(name)
+            except ValueError as err:
+                problems.append(str(err))
+                continue
+            problems += [f"materials.{name}.{p}" for p in mat.problems()]
+        if problems:
+            raise ValueError("; ".join(problems))
+        melts = sorted(set(FLUID_PRESETS) | {n for n, s in self.materials.items()
+                                             if self.material(n).is_melt})
+        for k, blk in enumerate(self.fluid):
+            mat = self.material(blk.material, missing_ok=True)
+            if mat is None or not mat.is_melt:
+                near = difflib.get_close_matches(blk.material, melts, n=1)
+                hint = f" Did you mean '{near[0]}'?" if near else ""
+                what = "is not a liquid (no viscosity)" if mat is not None else "is unknown"
+                raise ValueError(f"fluid[{k}].material = '{blk.material}' {what}; melts are "
+                                 f"{', '.join(melts)} or a [materials] entry with a viscosity."
+                                 f"{hint}")
+            mat = blk.resolved_material(self)
+            if mat.solidifies:
+                law = phase_law(mat)
+                T = blk.temperature
+                if T is None:
+                    if 20.0 <= mat.liquidus:
+                        raise ValueError(
+                            f"fluid[{k}].temperature is missing: give the pour temperature of "
+                            f"{mat.name} in deg C (its liquidus is {mat.liquidus:g} deg C; "
+                            f"foundries pour some 50-150 deg C above it)")
+                    continue
+                H = float(enthalpy(law, T))
+                fs = 1.0 - min(max((H - law.H_s) / max(law.H_l - law.H_s, 1e-300), 0.0), 1.0)
+                if T < mat.solidus or fs >= mat.critical_solid_fraction:
+                    raise ValueError(
+                        f"fluid[{k}].temperature = {T:g} deg C: {mat.name} would start "
+                        f"{'solid' if T < mat.solidus else 'already rigid'} (solidus "
+                        f"{mat.solidus:g}, liquidus {mat.liquidus:g} deg C); pour above the "
+                        f"liquidus")
+        if self.mould is not None and self.material(self.mould.material, missing_ok=True) is None:
+            names = sorted(set(PRESETS) | set(self.materials))
+            near = difflib.get_close_matches(self.mould.material, names, n=1)
+            hint = f" Did you mean '{near[0]}'?" if near else ""
+            raise ValueError(f"mould.material = '{self.mould.material}' is unknown; use one of "
+                             f"{', '.join(names)}.{hint}")
         return self
 
     # ----------------------------------------------------------- derived values
@@ -159,12 +300,25 @@ class Case(_Strict):
         g[-1] = -9.81
         return g
 
+    def material(self, name: str, missing_ok: bool = False) -> Material | None:
+        """A [materials] entry or a preset, by name."""
+        if name in self.materials:
+            return self.materials[name].build(name)
+        if name in PRESETS:
+            return PRESETS[name]
+        if missing_ok:
+            return None
+        raise KeyError(name)
+
     def fluid_materials(self) -> list[Material]:
         """Distinct fluid materials in order of first appearance."""
         seen: dict[Material, None] = {}
         for blk in self.fluid:
-            seen.setdefault(blk.resolved_material(), None)
+            seen.setdefault(blk.resolved_material(self), None)
         return list(seen)
+
+    def block_temperature(self, blk: "FluidBlock") -> float:
+        return 20.0 if blk.temperature is None else blk.temperature
 
     def to_dict(self) -> dict:
         return self.model_dump(by_alias=True, exclude_none=True, mode="json")

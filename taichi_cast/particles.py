@@ -44,16 +44,61 @@ def lattice_to_points(dom_lower, dx, idx: np.ndarray) -> np.ndarray:
     return np.asarray(dom_lower, float) + (idx + 0.5) * dx
 
 
-def box_wall_points(lower, upper, dx: float, layers: int) -> np.ndarray:
-    """Lattice points within `layers` spacings outside the domain box (all faces)."""
+FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
+
+
+def box_wall_indices(lower, upper, dx: float, layers: int, faces=None) -> np.ndarray:
+    """Lattice indices within `layers` spacings outside the domain box.
+
+    `faces` (default all) names the faces that get a wall, e.g. ("-z",) for a floor. A point
+    outside the box belongs to the walls when every face it lies beyond is one of them, so two
+    walls that meet close their common edge and a floor alone does not grow side lips."""
     n = domain_cells(lower, upper, dx)
-    axes = [np.arange(-layers, n[d] + layers) for d in range(len(n))]
+    dim = len(n)
+    faces = FACES[:2 * dim] if faces is None else tuple(faces)
+    axes = [np.arange(-layers, n[d] + layers) for d in range(dim)]
     grids = np.meshgrid(*axes, indexing="ij")
     idx = np.stack([g.ravel() for g in grids], axis=1)
-    inside = np.all((idx >= 0) & (idx < n), axis=1)
-    return lattice_to_points(lower, dx, idx[~inside])
+    below, above = idx < 0, idx >= n
+    keep = np.any(below | above, axis=1)
+    for d in range(dim):
+        if FACES[2 * d] not in faces:
+            keep &= ~below[:, d]
+        if FACES[2 * d + 1] not in faces:
+            keep &= ~above[:, d]
+    return idx[keep]
 
 
-def count_box_wall_points(lower, upper, dx: float, layers: int) -> int:
+def box_wall_points(lower, upper, dx: float, layers: int, faces=None) -> np.ndarray:
+    return lattice_to_points(lower, dx, box_wall_indices(lower, upper, dx, layers, faces))
+
+
+def count_box_wall_points(lower, upper, dx: float, layers: int, faces=None) -> int:
     n = domain_cells(lower, upper, dx)
-    return int(np.prod(n + 2 * layers) - np.prod(n))
+    if faces is None or len(faces) == 2 * len(n):
+        return int(np.prod(n + 2 * layers) - np.prod(n))
+    return len(box_wall_indices(lower, upper, dx, layers, faces))
+
+
+def exterior_faces(wall_idx: np.ndarray, cavity_shape) -> np.ndarray:
+    """Per wall point, how many of its 2d lattice neighbours are outside the mould: neither a
+    wall point nor inside the cavity box [0, cavity_shape). Those faces (dx^(d-1) each) are the
+    mould's outer surface, where the exterior boundary condition acts."""
+    if len(wall_idx) == 0:
+        return np.zeros(0, dtype=np.int32)
+    lo = wall_idx.min(axis=0) - 1
+    shape = wall_idx.max(axis=0) - lo + 2
+    occupied = np.zeros(tuple(shape), dtype=bool)
+    occupied[tuple((wall_idx - lo).T)] = True
+    cav_lo = np.maximum(-lo, 0)
+    cav_hi = np.minimum(np.asarray(cavity_shape) - lo, shape)
+    if np.all(cav_hi > cav_lo):
+        occupied[tuple(slice(a, b) for a, b in zip(cav_lo, cav_hi))] = True
+    count = np.zeros(len(wall_idx), dtype=np.int32)
+    rel = wall_idx - lo
+    for d in range(wall_idx.shape[1]):
+        for step in (-1, 1):
+            nb = rel.copy()
+            nb[:, d] += step
+            count += ~occupied[tuple(nb.T)]
+    return count

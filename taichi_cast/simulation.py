@@ -49,6 +49,40 @@ Choices the paper leaves open (physics.md, last section), and what is used:
   where the hydrostatic difference rho_0 g.(x_j - x_i) / c^2 is removed so a liquid at rest is not
   diffused out of equilibrium (the correction of Fourtakas et al. 2019, Comput. Fluids 190:346).
   sph.density_diffusion = delta (0 switches it off; 0.1 is the usual value).
+
+Heat and solidification (eqs. 23-24; materials.py has H(T)):
+- Conduction is eq. (24) between every pair, melt-melt, melt-mould and mould-mould, written with
+  the particle volume V_j = m_j / rho_j (dx^d for a mould particle):
+      dH_i/dt = (1 / rho_i) sum_j V_j (4 k_i k_j / (k_i + k_j)) (T_i - T_j) (r_ij . grad_i W_ij)
+                / (r_ij^2 + eta^2),
+  rho_i being the mould material's density for a mould particle. The pair sums are antisymmetric,
+  so sum_i m_i H_i is conserved to rounding; H is kept in f64.
+- An interfacial heat-transfer coefficient h_c (mould.interface_htc) puts a contact resistance
+  1/h_c in series with a melt-mould pair's own conduction path: the pair conductivity becomes
+      k_ij = 1 / (1 / k_harm + C / (h_c r_ij)),   k_harm = 2 k_i k_j / (k_i + k_j),
+  where C = 2 sum_{lattice offsets o, o_n > 0} o_n dx^(d+1) |W'(|o| dx)| is computed once for the
+  lattice, so that with perfectly conducting sides the flux through a flat lattice-aligned
+  interface is exactly h_c (T_metal - T_mould) per unit area (C -> 1.5 in 3D, 4/pi in 2D for a
+  fine lattice).
+- The mould's outer surface (wall particles with lattice faces that are neither wall nor cavity)
+  is adiabatic, held at a fixed temperature, or loses q = h_ext (T - T_ext) per unit area of its
+  exposed faces (mould.exterior); the heat that crosses it is counted (enthalpy balance).
+- Conduction is dissipative, so it is integrated apart from the Verlet flow step (see above):
+  forward Euler for H over the time since the last conduction pass, which runs every
+  `heat_every` flow steps, the largest number (at most 10) whose accumulated time stays below the
+  diffusion limit dt <= diffusion_number * rho c_p h^2 / k of every material.
+- The flow feels solidification: the melt viscosity rises with f_s as a suspension's, the
+  Krieger & Dougherty (1959, Trans. Soc. Rheol. 3:137) law mu = mu_l (1 - f_s / 0.64)^(-2.5 x 0.64),
+  capped at f_s = critical_solid_fraction. A melt particle whose f_s reaches that critical value
+  while it touches solid (a wall or frozen particle closer than 1.5 dx) freezes: its kind becomes
+  FROZEN, it stops where it is (its velocity, whose momentum is given to the mould and counted,
+  is zeroed; mass unchanged), keeps conducting and acts as a wall (dynamic boundary particle) for
+  the liquid. A particle above the critical fraction that touches no solid keeps flowing with the
+  capped viscosity until it does (free-floating crystals). Frozen particles do not remelt.
+- Once the melt is at rest (every liquid particle slower than thermal.rest_speed for
+  thermal.rest_time) or at thermal.max_flow_time, the run enters the heat-only stage: velocities
+  are zeroed (the kinetic energy discarded is recorded), the neighbour grid is built once, and
+  only conduction runs, at the diffusion-limited time step, until all melt is solid or end_time.
 """
 
 import math
@@ -64,15 +98,22 @@ from . import particles as lattice
 from . import runtime
 from .case import Case
 from .errors import InstabilityError, ResourceError
+from .materials import PhaseLaw, enthalpy, phase_law
 from .neighbours import NeighbourGrid
-from .sph_kernel import SUPPORT_FACTOR, dwdr_cubic, w_cubic
+from .sph_kernel import SUPPORT_FACTOR, dwdr_cubic, dwdr_numpy, w_cubic
 
 FLUID = 0
 WALL = 1
+FROZEN = 2             # melt that solidified in place: fixed, conducting, a wall for the liquid
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen"}
+KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
+KD_EXPONENT = 2.5 * KD_PACKING
+HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
+TOUCH_RADIUS = 1.5     # in dx: a melt particle this close to solid is attached to it
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 200  # all per-particle fields incl. sort buffers, measured from the layout
+BYTES_PER_PARTICLE = 260  # all per-particle fields incl. sort buffers, measured from the layout
 MAX_CELLS = 200_000_000
 VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 
@@ -102,6 +143,7 @@ class Resolved:
     xi: float
     eta2: float
     repulsion_D: float
+    thermal_active: bool = False
     warnings: list = field(default_factory=list)
 
 
@@ -133,6 +175,10 @@ def resolve(case: Case) -> Resolved:
     c = case.sph.sound_speed or 10.0 * v_expected
     layers = case.domain.wall_layers or int(math.ceil(cell / dx - 1e-9))
     xi = XI_3D if dim == 3 else float(dim + 2)
+    temps = {case.block_temperature(b) for b in case.fluid}
+    if case.mould is not None:
+        temps.add(case.mould.temperature)
+    thermal_active = case.thermal.enabled and (case.mould is not None or len(temps) > 1)
     warnings = []
     if c < 10.0 * v_expected * (1 - 1e-9):
         warnings.append(
@@ -141,7 +187,19 @@ def resolve(case: Case) -> Resolved:
             f"leave sound_speed unset to derive it.")
     return Resolved(dx=dx, h0=h0, support=support, cell_size=cell, sound_speed=c,
                     max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
-                    eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2, warnings=warnings)
+                    eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
+                    thermal_active=thermal_active, warnings=warnings)
+
+
+def interface_constant(dim: int, dx: float, h: float) -> float:
+    """C of the interfacial resistance (module docstring): 2 sum over lattice offsets across a
+    lattice plane of o_n dx^(d+1) |W'(r)|."""
+    m = int(math.ceil(SUPPORT_FACTOR * h / dx)) + 1
+    axes = np.meshgrid(*[np.arange(-m, m + 1)] * dim, indexing="ij")
+    o = np.stack([a.ravel() for a in axes], axis=1).astype(float)
+    o = o[o[:, -1] > 0]
+    r = np.linalg.norm(o, axis=1) * dx
+    return float(2.0 * np.sum(o[:, -1] * dx ** (dim + 1) * np.abs(dwdr_numpy(r, h, dim))))
 
 
 def estimate(case: Case) -> dict:
@@ -149,7 +207,7 @@ def estimate(case: Case) -> dict:
     res = resolve(case)
     lo, hi, dx = case.domain.lower, case.domain.upper, res.dx
     n_fluid = _count_fluid(case)
-    n_wall = (lattice.count_box_wall_points(lo, hi, dx, res.wall_layers)
+    n_wall = (lattice.count_box_wall_points(lo, hi, dx, res.wall_layers, case.domain.wall_faces)
               if case.domain.walls == "box" else 0)
     margin = res.wall_layers * dx + res.cell_size
     cells = 1
@@ -196,8 +254,17 @@ class Simulation:
         self._upload()
         self.t = 0.0
         self.steps = 0
+        self.flow_steps = 0
         self.compile_s = None
         self.wall_s = 0.0
+        self.stage = "flow"
+        self.heat_only_since = None
+        self.heat_only_reason = None
+        self.kinetic_energy_discarded = 0.0
+        self._rest_since = None
+        self.stage_wall = {"flow": 0.0, "heat": 0.0}
+        self._stage_name = "flow"
+        self._stage_started = None
 
     # --------------------------------------------------------------- set-up
     def _build_particles(self):
@@ -218,20 +285,23 @@ class Simulation:
             xs.append(lattice.lattice_to_points(lo, dx, idx))
             vel = blk.velocity or [0.0] * self.dim
             vs.append(np.tile(np.asarray(vel, float), (len(idx), 1)))
-            ts.append(np.full(len(idx), blk.temperature))
-            ms.append(np.full(len(idx), mat_index[blk.resolved_material()]))
+            ts.append(np.full(len(idx), case.block_temperature(blk)))
+            ms.append(np.full(len(idx), mat_index[blk.resolved_material(self.case)]))
         x_f = np.concatenate(xs)
+        n_cav = lattice.domain_cells(lo, hi, dx)
         if case.domain.walls == "box":
-            x_w = lattice.box_wall_points(lo, hi, dx, res.wall_layers)
+            idx_w = lattice.box_wall_indices(lo, hi, dx, res.wall_layers, case.domain.wall_faces)
         else:
-            x_w = np.zeros((0, self.dim))
+            idx_w = np.zeros((0, self.dim), dtype=int)
+        x_w = lattice.lattice_to_points(lo, dx, idx_w)
         self.n_fluid = len(x_f)
         self.n_wall = len(x_w)
         self.n = self.n_fluid + self.n_wall
         if self.n_fluid == 0:
             raise ResourceError("the fluid blocks hold no lattice points: enlarge them or reduce "
                                 "sph.spacing.")
-        wall_T = float(np.mean(np.concatenate(ts)))
+        mould = case.mould
+        wall_T = mould.temperature if mould is not None else float(np.mean(np.concatenate(ts)))
         rho_init = self._hydrostatic_density(x_f, x_w, mats)
         self._init = dict(
             x=np.concatenate([x_f, x_w]).astype(np.float32),
@@ -241,6 +311,8 @@ class Simulation:
                                      np.full(self.n_wall, len(mats))]).astype(np.int32),
             kind=np.concatenate([np.zeros(self.n_fluid), np.ones(self.n_wall)]).astype(np.int32),
             rho=rho_init,
+            exposed=np.concatenate([np.zeros(self.n_fluid, dtype=np.int32),
+                                    lattice.exterior_faces(idx_w, n_cav)]).astype(np.int32),
         )
         # mechanical properties per material: walls take the (first) liquid's rho0 so that the
         # dynamic boundary pressure balances it (Crespo et al. 2007)
@@ -249,11 +321,49 @@ class Simulation:
         alpha = case.sph.artificial_viscosity
         mu_art = [r * alpha * res.h0 * res.sound_speed / (2.0 * res.xi) for r in rho0]
         self.mat_rho0 = np.array(rho0)
-        self.mat_mu = np.array(mu) + np.array(mu_art)
+        self.mat_mu_phys = np.array(mu)
+        self.mat_mu_art = np.array(mu_art)
+        self._thermal_tables(mats)
+        # the viscous limit with the largest viscosity solidification can give (eq. 17 term)
+        mu_top = self.mat_mu_phys * (self.kd_factor_max if self.thermal_active else 1.0)
+        nu_max = float(np.max((mu_top + self.mat_mu_art) / self.mat_rho0))
+        self.uniform_mu = bool(np.all(self.mat_mu_phys == self.mat_mu_phys[0])
+                               and np.all(self.mat_mu_art == self.mat_mu_art[0])
+                               and not self.solidifying)
         self.mat_B = res.sound_speed ** 2 * self.mat_rho0 / GAMMA          # eq. (22)
-        nu_max = float(np.max(self.mat_mu / self.mat_rho0))
         self.dt_visc = 0.125 * res.h0 ** 2 / nu_max if nu_max > 0 else 1e30
         self.dt_cfl_c = case.sph.cfl * res.h0
+        dt_flow_max = min(self.dt_cfl_c / res.sound_speed, self.dt_visc)
+        self.heat_every = max(1, min(HEAT_EVERY_MAX, int(self.dt_heat // dt_flow_max)))
+
+    def _thermal_tables(self, mats):
+        """Per material index: the H(T) law, thermal density and the freezing parameters."""
+        case, res = self.case, self.res
+        self.thermal_active = res.thermal_active
+        mould = case.mould
+        self.mould_thermal = bool(self.thermal_active and mould is not None)
+        laws: list[PhaseLaw] = [phase_law(m) for m in mats]
+        rho_th = [m.density for m in mats]
+        if mould is not None:
+            mmat = case.material(mould.material)
+            laws.append(phase_law(mmat, as_mould=True))
+            rho_th.append(mmat.density)
+        else:
+            # no [mould]: adiabatic walls, k = 0 makes every pair conductance with them vanish
+            laws.append(PhaseLaw(1000.0, 1000.0, 1000.0, 0.0, 0.0, 1e6, 1e6, 0.0))
+            rho_th.append(1.0)
+        self.laws = laws
+        self.mat_rho_th = np.array(rho_th)
+        self.mat_fs_crit = np.array([m.critical_solid_fraction for m in mats] + [1.0])
+        self.solidifying = self.thermal_active and any(m.solidifies for m in mats)
+        fs_cap = float(np.max(self.mat_fs_crit[:-1]))
+        self.kd_factor_max = (1.0 - min(fs_cap, 0.99 * KD_PACKING) / KD_PACKING) ** (-KD_EXPONENT)
+        h2 = res.h0 ** 2
+        limits = [self.mat_rho_th[k] * law.c_min * h2 / law.k_max
+                  for k, law in enumerate(laws) if law.k_max > 0]
+        self.dt_heat = (case.thermal.diffusion_number * min(limits)
+                        if (self.thermal_active and limits) else 1e30)
+        self.interface_C = interface_constant(self.dim, res.dx, res.h0)
 
     def _hydrostatic_density(self, x_f, x_w, mats):
         """Initial densities in hydrostatic equilibrium under each block's own free surface."""
@@ -265,7 +375,7 @@ class Simulation:
         gdir = g / gmag if gmag > 0 else np.zeros_like(g)
         assigned = np.zeros(len(x_all), dtype=bool)
         for blk in self.case.fluid:
-            r0 = blk.resolved_material().density
+            r0 = blk.resolved_material(self.case).density
             top = float(np.min(_box_corners(blk.lower, blk.upper) @ gdir)) if gmag > 0 else 0.0
             lo = np.asarray(blk.lower) - 1e-9
             hi = np.asarray(blk.upper) + 1e-9
@@ -288,26 +398,51 @@ class Simulation:
         vec = ti.types.vector(dim, ti.f32)
         # particle state grouped by lifetime: `props` never change, `state` evolves and is sorted
         # together with `props`; `work` is recomputed every step and is never sorted.
-        self.props_t = ti.types.struct(id=ti.i32, kind=ti.i32, material=ti.i32, mass=ti.f32)
-        self.state_t = ti.types.struct(x=vec, v=vec, rho=ti.f32, T=ti.f32, v_prev=vec,
-                                       rho_prev=ti.f32, a_diss_prev=vec, drho_diss_prev=ti.f32)
+        # (`kind` changes once, when a melt particle freezes; `exposed` counts a mould particle's
+        # lattice faces on the outer surface). `record` holds what is written once per particle
+        # at freezing and at the end of solidification, sorted with the state.
+        self.props_t = ti.types.struct(id=ti.i32, kind=ti.i32, material=ti.i32, mass=ti.f32,
+                                       exposed=ti.i32)
+        self.state_t = ti.types.struct(x=vec, v=vec, rho=ti.f32, T=ti.f32, H=ti.f64, fs=ti.f32,
+                                       v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
+                                       drho_diss_prev=ti.f32)
+        self.record_t = ti.types.struct(t_frozen=ti.f32, t_solid=ti.f32, cooling_rate=ti.f32,
+                                        gradient=ti.f32)
         self.work_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, p=ti.f32,
-                                      p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32)
+                                      p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32, mu=ti.f32,
+                                      k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32)
         # what the force pass carries per particle i through its neighbour loop: the sums
         # (conservative and dissipative parts apart, see the time integration) and i's own values
         self.pair_acc_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, v=vec,
                                           rho=ti.f32, p_rho2=ti.f32, mu=ti.f32, rho0=ti.f32,
                                           kind=ti.i32, material=ti.i32)
+        # the conduction pass's per-particle carry: sums and i's own values
+        self.heat_acc_t = ti.types.struct(dH=ti.f32, grad=vec, solid=ti.i32, T=ti.f32, k=ti.f32,
+                                          wall=ti.i32)
         self.props = self.props_t.field(shape=n)
         self.state = self.state_t.field(shape=n)
+        self.record = self.record_t.field(shape=n)
         self.work = self.work_t.field(shape=n)
         self.props_tmp = self.props_t.field(shape=n)
         self.state_tmp = self.state_t.field(shape=n)
+        self.record_tmp = self.record_t.field(shape=n)
 
         n_mat = len(self.material_names)
         self.rho0 = ti.field(ti.f32, shape=n_mat)
-        self.mu = ti.field(ti.f32, shape=n_mat)
+        self.mu = ti.field(ti.f32, shape=n_mat)          # physical viscosity of the liquid
+        self.mu_art = ti.field(ti.f32, shape=n_mat)      # artificial-viscosity equivalent
         self.B = ti.field(ti.f32, shape=n_mat)
+        # H(T) tables (materials.py); f64 where they meet H
+        self.th_cs, self.th_cl, self.th_Ts, self.th_Tl, self.th_Hs, self.th_Hl = (
+            ti.field(ti.f64, shape=n_mat) for _ in range(6))
+        self.th_ks, self.th_kl, self.th_rho, self.fs_crit = (
+            ti.field(ti.f32, shape=n_mat) for _ in range(4))
+
+        self.t_heat = ti.field(ti.f64, shape=())          # time of the last conduction pass
+        self.liquid_left = ti.field(ti.i32, shape=())    # melt particles with f_s < 1
+        self.frozen_count = ti.field(ti.i32, shape=())
+        self.momentum_frozen = ti.Vector.field(dim, ti.f64, shape=())
+        self.e_exterior = ti.field(ti.f64, shape=())     # heat gained through the outer surface
 
         self.t_field = ti.field(ti.f64, shape=())
         self.dt_field = ti.field(ti.f64, shape=())
@@ -326,7 +461,18 @@ class Simulation:
                                   deterministic=(self.arch == "cpu"))
         # constants baked into the kernels
         self.max_support = float(res.cell_size)
-        self.uniform_mu = bool(np.all(self.mat_mu == self.mat_mu[0]))
+        self.cell_volume = float(res.dx ** dim)
+        self.touch_r2 = float((TOUCH_RADIUS * res.dx) ** 2)
+        mould = self.case.mould
+        self.exterior_mode = 0
+        self.T_ext = 20.0
+        self.h_ext = 0.0
+        self.interface_htc = 0.0
+        if self.mould_thermal:
+            self.exterior_mode = {"adiabatic": 0, "fixed": 1, "convection": 2}[mould.exterior]
+            self.T_ext = float(mould.exterior_temperature)
+            self.h_ext = float(mould.exterior_htc or 0.0)
+            self.interface_htc = float(mould.interface_htc or 0.0)
         for name in ("h0", "dx", "xi", "eta2", "sound_speed", "repulsion_D"):
             setattr(self, name, float(getattr(res, name)))
         self.r0 = 0.5 * res.dx
@@ -348,6 +494,7 @@ class Simulation:
         self.props.kind.from_numpy(init["kind"])
         self.props.material.from_numpy(init["material"])
         self.props.mass.from_numpy(mass)
+        self.props.exposed.from_numpy(init["exposed"])
         self.state.x.from_numpy(init["x"])
         self.state.v.from_numpy(init["v"])
         self.state.v_prev.from_numpy(init["v"])
@@ -355,11 +502,31 @@ class Simulation:
         self.state.rho.from_numpy(init["rho"].astype(np.float32))
         self.state.T.from_numpy(init["T"])
         self.rho0.from_numpy(self.mat_rho0.astype(np.float32))
-        self.mu.from_numpy(self.mat_mu.astype(np.float32))
+        self.mu.from_numpy(self.mat_mu_phys.astype(np.float32))
+        self.mu_art.from_numpy(self.mat_mu_art.astype(np.float32))
         self.B.from_numpy(self.mat_B.astype(np.float32))
+        for name, vals in (("cs", [l.c_s for l in self.laws]), ("cl", [l.c_l for l in self.laws]),
+                           ("Ts", [l.T_s for l in self.laws]), ("Tl", [l.T_l for l in self.laws]),
+                           ("Hs", [l.H_s for l in self.laws]), ("Hl", [l.H_l for l in self.laws]),
+                           ("ks", [l.k_s for l in self.laws]), ("kl", [l.k_l for l in self.laws])):
+            fld = getattr(self, "th_" + name)
+            fld.from_numpy(np.asarray(vals, dtype=np.float64 if fld.dtype == ti.f64 else np.float32))
+        self.th_rho.from_numpy(self.mat_rho_th.astype(np.float32))
+        self.fs_crit.from_numpy(self.mat_fs_crit.astype(np.float32))
+        # enthalpy from the initial temperatures, exactly as materials.enthalpy gives it
+        H = np.empty(n)
+        for k, law in enumerate(self.laws):
+            sel = init["material"] == k
+            H[sel] = enthalpy(law, init["T"][sel].astype(np.float64))
+        self.state.H.from_numpy(H)
+        self.record.t_frozen.fill(-1.0)
+        self.record.t_solid.fill(-1.0)
         self.t_field[None] = 0.0
+        self.t_heat[None] = 0.0
         self._reset_health()
+        self._update_phase(n)
         self.initial_mass = float(mass[: self.n_fluid].astype(np.float64).sum())
+        self.initial_enthalpy = self.total_enthalpy()
         del self._init
 
     # ------------------------------------------------------------ kernels
@@ -369,9 +536,11 @@ class Simulation:
             i = self.grid.sorted_index[k]
             self.props_tmp[k] = self.props[i]
             self.state_tmp[k] = self.state[i]
+            self.record_tmp[k] = self.record[i]
         for k in range(n):
             self.props[k] = self.props_tmp[k]
             self.state[k] = self.state_tmp[k]
+            self.record[k] = self.record_tmp[k]
 
     @ti.kernel
     def _equation_of_state(self, n: ti.i32, take_summed: ti.i32):
@@ -387,6 +556,13 @@ class Simulation:
             p = self.B[m] * (r2 * r2 * r2 * ratio - 1.0)                   # eqs. (21)-(22)
             self.work.p[i] = p
             self.work.p_rho2[i] = p / (rho * rho)
+            mu = self.mu[m]
+            if ti.static(self.solidifying):
+                if self.props.kind[i] != WALL:
+                    # Krieger-Dougherty suspension viscosity, capped at the critical fraction
+                    fs = ti.min(self.state.fs[i], self.fs_crit[m])
+                    mu *= ti.pow(1.0 - fs / KD_PACKING, -KD_EXPONENT)
+            self.work.mu[i] = mu + self.mu_art[m]
             h = self.h0
             if ti.static(self.variable_h):
                 h = self.h0 * ti.pow(1.0 / ratio, 1.0 / self.dim)      # eq. (20)
@@ -457,11 +633,11 @@ class Simulation:
                 # Cleary viscosity, eq. (17) second sum, harmonic mean of mu
                 mu_ij = 2.0 * acc.mu
                 if ti.static(not self.uniform_mu):
-                    mu_j = self.mu[self.props.material[j]]
+                    mu_j = self.work.mu[j]
                     mu_ij = 4.0 * acc.mu * mu_j / (acc.mu + mu_j + 1e-30)
                 acc.a_diss += (mj / (acc.rho * rho_j) * self.xi * mu_ij * vij.dot(xij)
                                / (r2 + self.eta2)) * grad
-                if kind_j == WALL and r < self.r0:
+                if kind_j != FLUID and r < self.r0:
                     # Monaghan (1994) Lennard-Jones wall repulsion, p1 = 12, p2 = 4
                     s = self.r0 / r
                     s2 = s * s
@@ -479,7 +655,7 @@ class Simulation:
             xi = self.state.x[i]
             zero = ti.Vector.zero(ti.f32, self.dim)
             acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0, v=self.state.v[i], rho=self.state.rho[i],
-                                  p_rho2=self.work.p_rho2[i], mu=self.mu[m], rho0=self.rho0[m],
+                                  p_rho2=self.work.p_rho2[i], mu=self.work.mu[i], rho0=self.rho0[m],
                                   kind=kind_i, material=m)
             # a wall particle's density changes only through liquid near it
             if kind_i == FLUID or self.grid.moving_near(xi) > 0:
@@ -503,6 +679,7 @@ class Simulation:
         if self.a_max[None] > 0.0:
             dt = ti.min(dt, 0.25 * ti.sqrt(h0 / self.a_max[None]))                # force limit
         dt = ti.min(dt, self.dt_visc)                                            # viscous limit
+        dt = ti.min(dt, self.dt_heat)                                            # diffusion limit
         remaining = t_target - self.t_field[None]
         if remaining < dt:
             dt = remaining
@@ -525,9 +702,10 @@ class Simulation:
             if ti.static(self.density_mode == 0):
                 rho_new = rho_base + base_dt * drho                              # eq. (16)
             else:
-                if kind == WALL:
+                if kind != FLUID:
                     rho_new = rho_base + base_dt * drho
-            if kind == WALL:
+            if kind != FLUID:
+                # walls and frozen melt: dynamic boundary particles
                 rho_new = ti.max(rho_new, self.rho0[self.props.material[i]])
             self.state.rho_prev[i] = rho
             self.state.rho[i] = rho_new
@@ -563,6 +741,174 @@ class Simulation:
                         ti.atomic_max(self.rho_dev[None],
                                       ti.abs(rho_new / self.rho0[self.props.material[i]] - 1.0))
 
+
+    # ------------------------------------------------------------ heat (eqs. 23-24)
+    @ti.func
+    def _enthalpy_of(self, T, m):
+        """H(T) of material m (materials.enthalpy), f64."""
+        Ts, Tl = self.th_Ts[m], self.th_Tl[m]
+        Hs, Hl = self.th_Hs[m], self.th_Hl[m]
+        H = self.th_cs[m] * T
+        if T >= Tl:
+            H = Hl + self.th_cl[m] * (T - Tl)
+        elif T > Ts:
+            H = Hs + (Hl - Hs) * (T - Ts) / (Tl - Ts)
+        return H
+
+    @ti.func
+    def _temperature_of(self, H, m):
+        """The exact inverse (T, f_s) of H(T) (materials.temperature_and_solid_fraction)."""
+        Hs, Hl = self.th_Hs[m], self.th_Hl[m]
+        T = ti.cast(0.0, ti.f64)
+        fs = ti.cast(1.0, ti.f64)
+        if H <= Hs:
+            T = H / self.th_cs[m]
+        elif H >= Hl:
+            T = self.th_Tl[m] + (H - Hl) / self.th_cl[m]
+            fs = 0.0
+        else:
+            liquid = (H - Hs) / (Hl - Hs)
+            T = self.th_Ts[m] + liquid * (self.th_Tl[m] - self.th_Ts[m])
+            fs = 1.0 - liquid
+        return ti.Vector([T, fs], dt=ti.f64)
+
+    @ti.func
+    def _heat_task(self, i, j, xij, r2, acc: ti.template()):
+        """One pair's term of eq. (24), of the SPH temperature gradient, and of solid contact."""
+        h = self._pair_h(i, j)
+        if r2 < 4.0 * h * h and r2 > 1e-12 * h * h:
+            r = ti.sqrt(r2)
+            dw = dwdr_cubic(r, h, self.dim)
+            kind_j = self.props.kind[j]
+            wall_j = 1 if kind_j == WALL else 0
+            k_j = self.work.k[j]
+            k_ij = 2.0 * acc.k * k_j / (acc.k + k_j + 1e-30)     # harmonic mean of k
+            if ti.static(self.interface_htc > 0.0):
+                if wall_j != acc.wall and k_ij > 0.0:
+                    # contact resistance 1/h_c in series with the pair's conduction path
+                    k_ij = 1.0 / (1.0 / k_ij + self.interface_C / (self.interface_htc * r))
+            v_j = self.cell_volume
+            if wall_j == 0:
+                v_j = self.props.mass[j] / self.state.rho[j]
+            T_j = self.state.T[j]
+            # eq. (24): m_j / (rho_i rho_j) 4 k_i k_j / (k_i + k_j) (T_i - T_j) r.gradW / (r^2 + eta^2)
+            acc.dH += v_j * 2.0 * k_ij * (acc.T - T_j) * r * dw / (r2 + self.eta2)
+            acc.grad += (v_j * (T_j - acc.T) * dw / r) * xij
+            if kind_j != FLUID and r2 < self.touch_r2:
+                acc.solid += 1
+
+    @ti.kernel
+    def _conduct(self, n: ti.i32):
+        """Rates of eq. (24) for every particle, then forward-Euler H over the time since the last
+        pass, the exterior condition, T and f_s from H, freezing and the solidification records."""
+        dt = self.t_field[None] - self.t_heat[None]
+        t_now = self.t_field[None]
+        self.t_heat[None] = t_now
+        self.liquid_left[None] = 0
+        for i in range(n):
+            kind = self.props.kind[i]
+            if kind != WALL or ti.static(self.mould_thermal):
+                m = self.props.material[i]
+                wall_i = 1 if kind == WALL else 0
+                acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
+                                      T=self.state.T[i], k=self.work.k[i], wall=wall_i)
+                self.grid.for_each_neighbour(i, self.state.x[i], self.max_support,
+                                             self._heat_task, acc)
+                rho_th = self.state.rho[i]
+                if wall_i == 1:
+                    rho_th = self.th_rho[m]
+                self.work.dH[i] = acc.dH / rho_th
+                self.work.gradT[i] = acc.grad
+                self.work.solid_nbrs[i] = acc.solid
+        for i in range(n):
+            kind = self.props.kind[i]
+            if kind != WALL or ti.static(self.mould_thermal):
+                m = self.props.material[i]
+                dH = self.work.dH[i]
+                H = self.state.H[i] + dt * dH
+                if ti.static(self.exterior_mode != 0):
+                    faces = self.props.exposed[i]
+                    if kind == WALL and faces > 0:
+                        m_th = ti.cast(self.th_rho[m] * self.cell_volume, ti.f64)
+                        H_new = H
+                        if ti.static(self.exterior_mode == 1):
+                            H_new = self._enthalpy_of(ti.cast(self.T_ext, ti.f64), m)
+                        else:
+                            q = self.h_ext * faces * (self.state.T[i] - self.T_ext) / (
+                                self.th_rho[m] * self.dx)
+                            H_new = H - dt * q
+                        ti.atomic_add(self.e_exterior[None], m_th * (H_new - H))
+                        H = H_new
+                self._set_phase(i, m, H)
+                if kind != WALL:
+                    fs = self.state.fs[i]
+                    if fs < 1.0:
+                        ti.atomic_add(self.liquid_left[None], 1)
+                    if ti.static(self.solidifying):
+                        if kind == FLUID and fs >= self.fs_crit[m] and self.work.solid_nbrs[i] > 0:
+                            self._freeze(i, t_now)
+                        if self.record.t_solid[i] < 0.0 and fs >= 1.0:
+                            self.record.t_solid[i] = ti.cast(t_now, ti.f32)
+                            self.record.gradient[i] = self.work.gradT[i].norm()
+                            self.record.cooling_rate[i] = ti.max(
+                                -dH / ti.cast(self.th_cs[m], ti.f32), 0.0)
+
+    @ti.func
+    def _set_phase(self, i, m, H):
+        Tfs = self._temperature_of(H, m)
+        fs = ti.cast(Tfs[1], ti.f32)
+        self.state.H[i] = H
+        self.state.T[i] = ti.cast(Tfs[0], ti.f32)
+        self.state.fs[i] = fs
+        self.work.k[i] = fs * self.th_ks[m] + (1.0 - fs) * self.th_kl[m]
+        if not (H == H):
+            ti.atomic_add(self.nan_count[None], 1)
+
+    @ti.func
+    def _freeze(self, i, t_now):
+        """Melt at the critical solid fraction touching solid becomes rigid in place: mass kept,
+        its momentum handed to the mould (and counted)."""
+        mass = ti.cast(self.props.mass[i], ti.f64)
+        v = self.state.v[i]
+        for d in ti.static(range(self.dim)):
+            ti.atomic_add(self.momentum_frozen[None][d], mass * v[d])
+        self.props.kind[i] = FROZEN
+        self.state.v[i] = ti.Vector.zero(ti.f32, self.dim)
+        self.state.v_prev[i] = ti.Vector.zero(ti.f32, self.dim)
+        self.record.t_frozen[i] = ti.cast(t_now, ti.f32)
+        ti.atomic_add(self.frozen_count[None], 1)
+
+    @ti.kernel
+    def _update_phase(self, n: ti.i32):
+        """T, f_s and k from H (at set-up)."""
+        self.liquid_left[None] = 0
+        for i in range(n):
+            self._set_phase(i, self.props.material[i], self.state.H[i])
+            if self.props.kind[i] != WALL and self.state.fs[i] < 1.0:
+                ti.atomic_add(self.liquid_left[None], 1)
+
+    @ti.kernel
+    def _heat_time(self, t_target: ti.f64):
+        """The heat-only stage's time step: the diffusion limit."""
+        dt = ti.cast(self.dt_heat, ti.f64)
+        remaining = t_target - self.t_field[None]
+        if remaining < dt:
+            dt = remaining
+        self.dt_field[None] = dt
+        self.t_field[None] += dt
+
+    @ti.kernel
+    def _zero_velocities(self, n: ti.i32) -> ti.f64:
+        """Stop the flow (heat-only stage); returns the kinetic energy removed."""
+        ke = ti.cast(0.0, ti.f64)
+        for i in range(n):
+            if self.props.kind[i] == FLUID:
+                v = self.state.v[i]
+                ke += 0.5 * ti.cast(self.props.mass[i] * v.dot(v), ti.f64)
+                self.state.v[i] = ti.Vector.zero(ti.f32, self.dim)
+                self.state.v_prev[i] = ti.Vector.zero(ti.f32, self.dim)
+        return ke
+
     @ti.kernel
     def _reset_health(self):
         self.nan_count[None] = 0
@@ -573,52 +919,120 @@ class Simulation:
 
     # ----------------------------------------------------------- stepping
     def step(self, t_target: float | None = None):
-        """Advance one time step (never past t_target)."""
+        """Advance one time step (never past t_target): a flow step, or in the heat-only stage a
+        conduction step."""
         n = self.n
-        self.grid.build(n)
-        if self.steps % self.case.sph.sort_every == 0:
-            self._reorder(n)
-            self.grid.reset_identity(n)
-        self._equation_of_state(n, 0)
-        if self.density_mode != 0:
-            # summation (18) / Shepard (19): the liquid's density from positions, then its pressure
-            self._density(n)
-            self._equation_of_state(n, 1)
-        self._forces(n)
-        euler = int(self.steps % VERLET_EULER_EVERY == 0)
-        self._integrate(n, 1e30 if t_target is None else t_target, euler)
+        target = 1e30 if t_target is None else t_target
+        if self.stage == "heat":
+            self._heat_time(target)
+            self._conduct(n)
+        else:
+            self.grid.build(n)
+            if self.steps % self.case.sph.sort_every == 0:
+                self._reorder(n)
+                self.grid.reset_identity(n)
+            self._equation_of_state(n, 0)
+            if self.density_mode != 0:
+                # summation (18) / Shepard (19): the liquid's density from positions, then pressure
+                self._density(n)
+                self._equation_of_state(n, 1)
+            self._forces(n)
+            if self.thermal_active and self.flow_steps % self.heat_every == 0:
+                self._conduct(n)      # H over the time since the last pass (eq. 24)
+            euler = int(self.flow_steps % VERLET_EULER_EVERY == 0)
+            self._integrate(n, target, euler)
+            self.flow_steps += 1
         self.steps += 1
         self.t = self.t_field[None]
 
+    def enter_heat_only(self, reason: str):
+        """Stop the flow and continue with conduction only (see the module docstring)."""
+        if self.stage == "heat":
+            return
+        if self.thermal_active:
+            self._conduct(self.n)     # bring H up to the switch time
+        self.kinetic_energy_discarded = float(self._zero_velocities(self.n))
+        self.grid.build(self.n)
+        self._reorder(self.n)
+        self.grid.reset_identity(self.n)
+        self.grid.build(self.n)
+        self.stage = "heat"
+        self.heat_only_since = self.t
+        self.heat_only_reason = reason
+        self._stage_clock_switch()
+
+    def _stage_clock_switch(self):
+        now = time.perf_counter()
+        if self._stage_started is not None:
+            self.stage_wall[self._stage_name] += now - self._stage_started
+        self._stage_name = self.stage
+        self._stage_started = now
+
+    def _check_stage(self):
+        """Flow -> heat-only when the melt has come to rest (or at max_flow_time)."""
+        th = self.case.thermal
+        if self.stage != "flow" or not self.thermal_active or th.heat_only == "never":
+            return
+        if th.max_flow_time is not None and self.t >= th.max_flow_time * (1 - 1e-12):
+            self.enter_heat_only(f"thermal.max_flow_time = {th.max_flow_time} s reached")
+            return
+        if float(self.v_max[None]) < th.rest_speed:
+            if self._rest_since is None:
+                self._rest_since = self.t
+            elif self.t - self._rest_since >= th.rest_time:
+                self.enter_heat_only(f"melt at rest (every particle slower than "
+                                     f"{th.rest_speed} m/s for {th.rest_time} s)")
+        else:
+            self._rest_since = None
+
+    @property
+    def all_solid(self) -> bool:
+        return self.thermal_active and self.solidifying and int(self.liquid_left[None]) == 0
+
+    @property
+    def finished(self) -> bool:
+        return self.case.thermal.stop_when_solid and self.all_solid
+
     def advance_to(self, t_target: float, check_every: int = 25, progress=None):
         start = time.perf_counter()
+        if self._stage_started is None:
+            self._stage_clock_switch()
         k = 0
-        while self.t < t_target * (1 - 1e-12):
+        while self.t < t_target * (1 - 1e-12) and not self.finished:
             self.step(t_target)
             if self.compile_s is None:
                 self.compile_s = time.perf_counter() - start
             k += 1
             if k % check_every == 0:
                 self.check_health()
+                self._check_stage()
                 if progress:
                     progress(self.t)
         self.check_health()
+        self._check_stage()
+        self._stage_clock_switch()
         self.wall_s += time.perf_counter() - start
 
     def run(self, end_time: float | None = None, fps: float | None = None,
             on_frame: "Callable | None" = None,
             progress: "Callable | None" = None):
-        """Run to end_time, calling on_frame(sim, frame_index) at t = 0 and every 1/fps."""
+        """Run to end_time (or until all melt is solid, thermal.stop_when_solid), calling
+        on_frame(sim, frame_index) at t = 0, every 1/fps in the flow stage and every
+        output.heat_frame_interval in the heat-only stage."""
         end = self.case.end_time if end_time is None else end_time
         fps = self.case.output.fps if fps is None else fps
-        n_frames = int(math.floor(end * fps + 1e-9))
+        if self.thermal_active and self.case.thermal.heat_only == "from_start":
+            self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
         if on_frame:
             on_frame(self, 0)
-        for k in range(1, n_frames + 2):
-            t_frame = min(k / fps, end)
-            if t_frame <= self.t + 1e-12:
-                break
-            self.advance_to(t_frame, progress=progress)
+        k = 0
+        while self.t < end * (1 - 1e-12) and not self.finished:
+            if self.stage == "flow":
+                t_frame = (math.floor(self.t * fps + 1e-6) + 1) / fps
+            else:
+                t_frame = self.t + self.case.output.heat_frame_interval
+            self.advance_to(min(t_frame, end), progress=progress)
+            k += 1
             if progress:
                 progress(self.t)
             if on_frame:
@@ -678,11 +1092,24 @@ class Simulation:
 
     # ----------------------------------------------------------- snapshots
     def snapshot(self) -> dict:
-        """All particles in their original order, as numpy arrays (SI units, T in deg C)."""
+        """All particles in their original order, as numpy arrays (SI units, T in deg C).
+
+        kind: 0 liquid, 1 mould/wall, 2 frozen melt. Thermal results per particle: H (J/kg),
+        fs (solid fraction), t_frozen (when it became rigid, -1 if not), t_solid (when f_s reached
+        1, -1 if not), cooling_rate (K/s) and thermal_gradient (K/m) at t_solid, and niyama =
+        G / sqrt(cooling rate) in (K s)^0.5 / m (NaN until solid; divide by sqrt(1000) for the
+        customary (K s)^0.5 / mm).
+        """
         props = self.props.to_numpy()
         state = self.state.to_numpy()
+        rec = self.record.to_numpy()
         p = self.work.p.to_numpy()
         order = np.argsort(props["id"], kind="stable")
+        G = rec["gradient"][order]
+        rate = rec["cooling_rate"][order]
+        solid = rec["t_solid"][order] >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            niyama = np.where(solid & (rate > 0), G / np.sqrt(rate), np.nan).astype(np.float32)
         return {
             "t": np.float64(self.t),
             "x": state["x"][order],
@@ -690,15 +1117,101 @@ class Simulation:
             "rho": state["rho"][order],
             "p": p[order],
             "T": state["T"][order],
+            "H": state["H"][order],
+            "fs": state["fs"][order],
             "kind": props["kind"][order],
             "material": props["material"][order],
             "mass": props["mass"][order],
+            "t_frozen": rec["t_frozen"][order],
+            "t_solid": rec["t_solid"][order],
+            "cooling_rate": rate,
+            "thermal_gradient": G,
+            "niyama": niyama,
         }
 
+    def thermal_mass(self) -> np.ndarray:
+        """Per particle (memory order) the mass that carries its enthalpy, kg (per metre in 2D):
+        its own mass for melt, rho_mould dx^d for a mould particle."""
+        kind = self.props.kind.to_numpy()
+        mass = self.props.mass.to_numpy().astype(np.float64)
+        mat = self.props.material.to_numpy()
+        return np.where(kind == WALL, self.mat_rho_th[mat] * self.res.dx ** self.dim, mass)
+
+    def total_enthalpy(self) -> float:
+        """sum_i m_i H_i over melt and (thermal) mould, J (J/m in 2D)."""
+        H = self.state.H.to_numpy()
+        m = self.thermal_mass()
+        if not self.mould_thermal:
+            m = np.where(self.props.kind.to_numpy() == WALL, 0.0, m)
+        return float(np.sum(m * H))
+
+    def enthalpy_balance(self) -> dict:
+        """Enthalpy now against the start plus what crossed the outer surface."""
+        now = self.total_enthalpy()
+        ext = float(self.e_exterior[None])
+        err = now - self.initial_enthalpy - ext
+        scale = max(abs(self.initial_enthalpy), 1e-300)
+        return {"initial_J": self.initial_enthalpy, "now_J": now, "through_exterior_J": ext,
+                "imbalance_J": err, "imbalance_relative": err / scale}
+
     def fluid_mass(self) -> float:
+        """Mass of the melt, liquid and frozen."""
         mass = self.props.mass.to_numpy()
         kind = self.props.kind.to_numpy()
-        return float(mass[kind == FLUID].astype(np.float64).sum())
+        return float(mass[kind != WALL].astype(np.float64).sum())
+
+    def solidification_summary(self, last_fraction: float = 0.02) -> dict:
+        """Headline thermal results: time to full solidification and where the melt froze last
+        (the last `last_fraction` of the melt mass to reach f_s = 1)."""
+        snap = self.snapshot()
+        melt = snap["kind"] != WALL
+        t_solid = snap["t_solid"][melt].astype(np.float64)
+        out = {
+            "thermal_active": self.thermal_active,
+            "all_solid": bool(np.all(t_solid >= 0)) if self.solidifying else False,
+            "solid_fraction_mean": float(np.average(snap["fs"][melt], weights=snap["mass"][melt])),
+            "frozen_particles": int(np.sum(snap["kind"] == FROZEN)),
+            "heat_only_since_s": self.heat_only_since,
+            "heat_only_reason": self.heat_only_reason,
+            "kinetic_energy_discarded_J": self.kinetic_energy_discarded,
+            "momentum_given_to_mould": [float(v) for v in self.momentum_frozen.to_numpy()],
+            "enthalpy": self.enthalpy_balance(),
+            "melt_temperature": {"min": float(snap["T"][melt].min()),
+                                 "mean": float(np.average(snap["T"][melt],
+                                                          weights=snap["mass"][melt])),
+                                 "max": float(snap["T"][melt].max())},
+        }
+        if out["all_solid"]:
+            order = np.argsort(t_solid)
+            x = snap["x"][melt][order]
+            m = snap["mass"][melt][order].astype(np.float64)
+            last = np.cumsum(m[::-1]) <= last_fraction * m.sum()
+            last[0] = True
+            xl = x[::-1][last]
+            out["time_to_full_solidification_s"] = float(t_solid.max())
+            out["last_to_freeze"] = {"mass_fraction": last_fraction, "particles": int(last.sum()),
+                                     "centroid_m": [float(v) for v in xl.mean(axis=0)],
+                                     "bbox_m": [[float(v) for v in xl.min(axis=0)],
+                                                [float(v) for v in xl.max(axis=0)]]}
+        return out
+
+    def stage_stats(self) -> dict:
+        """Steps, wall time and simulated time per stage (flow, heat-only)."""
+        heat_steps = self.steps - self.flow_steps
+        t_switch = self.heat_only_since if self.heat_only_since is not None else self.t
+        stats = {"flow": {"steps": self.flow_steps, "wall_s": self.stage_wall["flow"],
+                          "simulated_s": t_switch},
+                 "heat": {"steps": heat_steps, "wall_s": self.stage_wall["heat"],
+                          "simulated_s": self.t - t_switch if self.heat_only_since is not None
+                          else 0.0},
+                 "heat_every": self.heat_every, "diffusion_dt_s": self.dt_heat}
+        for st in ("flow", "heat"):
+            d = stats[st]
+            if d["steps"]:
+                d["mean_dt_s"] = d["simulated_s"] / d["steps"]
+                d["wall_s_per_step"] = d["wall_s"] / d["steps"]
+                d["simulated_s_per_wall_s"] = d["simulated_s"] / max(d["wall_s"], 1e-12)
+        return stats
 
     def counts(self) -> dict:
         return {"fluid": self.n_fluid, "wall": self.n_wall, "total": self.n}

@@ -24,7 +24,7 @@ def test_force_pass_equals_numpy_reference():
     m = sim.props.mass.to_numpy()
     rho = sim.state.rho.to_numpy()
     p = sim.work.p.to_numpy()
-    mu = sim.mu.to_numpy()[sim.props.material.to_numpy()]
+    mu = sim.work.mu.to_numpy()   # per particle: physical + artificial viscosity
     a = sim.work.a.to_numpy() + sim.work.a_diss.to_numpy()
     drho = sim.work.drho.to_numpy()
     tree = cKDTree(x)
