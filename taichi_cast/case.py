@@ -50,6 +50,11 @@ class SPHSettings(_Strict):
     density: Literal["continuity", "summation", "shepard"] = Field(
         "continuity", description="eq. (16) | eq. (18) | eq. (19)")
     variable_h: bool = Field(False, description="h = h0 (rho0/rho)^(1/d), eq. (20)")
+    boundary: Literal["extrapolated", "dynamic"] = Field(
+        "extrapolated",
+        description="wall pressure extrapolated from the liquid (Adami, Hu & Adams 2012) | "
+                    "dynamic boundary particles (Crespo et al. 2007), which leave a gap of about "
+                    "one spacing between liquid and wall")
     sound_speed: Optional[float] = Field(
         None, gt=0, description="numerical speed of sound c, m/s; default 10 x max expected speed")
     max_expected_speed: Optional[float] = Field(

@@ -151,7 +151,10 @@ def temperature_and_solid_fraction(law: PhaseLaw, H):
     import numpy as np
     H = np.asarray(H, dtype=np.float64)
     H_s, H_l = law.H_s, law.H_l
-    liquid_frac = np.clip((H - H_s) / max(H_l - H_s, 1e-300), 0.0, 1.0)
+    if H_l > H_s:
+        liquid_frac = np.clip((H - H_s) / (H_l - H_s), 0.0, 1.0)
+    else:
+        liquid_frac = (H > H_s).astype(np.float64)
     T = np.where(H <= H_s, H / law.c_s,
                  np.where(H >= H_l, law.T_l + (H - H_l) / law.c_l,
                           law.T_s + liquid_frac * (law.T_l - law.T_s)))

@@ -12,13 +12,25 @@ Taichi field once, and `step()` advances one time step as a short list of kernel
     integrate         time step from the limits below, then kick-drift
 
 Choices the paper leaves open (physics.md, last section), and what is used:
-- Walls are particles on the fluid lattice continued outside the domain ("dynamic boundary
-  particles", Crespo, Gomez-Gesteira & Dalrymple 2007, Comput. Mater. Continua 5:173): they keep
-  their position, evolve their density by eq. (16) (floored at rho_0 so walls never pull liquid),
-  and push with their Tait pressure in eq. (17). On top, a repulsive force of the Lennard-Jones form
+- Walls are particles on the fluid lattice continued outside the domain. They keep their position
+  and push the liquid with their pressure in eq. (17). Two ways to give them that pressure
+  (sph.boundary):
+  'extrapolated' (default; Adami, Hu & Adams 2012, J. Comput. Phys. 231:7057, eq. 27): each wall
+  particle near liquid takes the kernel-weighted mean of the liquid's pressure plus the hydrostatic
+  difference, p_w = sum_f (p_f + rho_f g . (x_w - x_f)) W_wf / sum_f W_wf (floored at 0, so walls
+  never pull liquid), and its density from eq. (21) inverted. The liquid then rests at its own
+  spacing from the wall, which matters for heat: melt-mould conduction (eq. 24) acts over that
+  distance.
+  'dynamic' (Crespo, Gomez-Gesteira & Dalrymple 2007, Comput. Mater. Continua 5:173): the wall
+  density evolves by eq. (16) (floored at rho_0) and gives the pressure by eq. (21). A dry wall
+  starts at rho_0 and adds the passing liquid's density on top, so thin films ride about 2 dx
+  above it; kept for comparison.
+  On top, a repulsive force of the Lennard-Jones form
   of Monaghan (1994, J. Comput. Phys. 110:399, sect. 4) acts between a fluid and a wall particle
-  closer than r0 = dx:  f = D [(r0/r)^12 - (r0/r)^4] r_vec / r^2,  D = (c/10)^2 (the square of the
-  largest expected speed, as Monaghan suggests), so no fluid particle crosses a wall.
+  closer than r0 = dx / 2:  f = D [(r0/r)^12 - (r0/r)^4] r_vec / r^2,  D = (c/10)^2 (the square of
+  the largest expected speed, as Monaghan suggests), so no fluid particle crosses a wall. Frozen
+  melt does not repel this way: it freezes where liquid may already be closer than r0, and a sudden
+  repulsion would kick that liquid; its pressure alone holds the liquid.
 - Time integration is the Verlet scheme of Monaghan (1989) as used by DualSPHysics (Crespo et al.
   2015, Comput. Phys. Commun. 187:204), which needs ONE force evaluation per step:
       v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt (d rho/dt)^n,
@@ -483,6 +495,7 @@ class Simulation:
         self.dom_hi = ti.Vector(list(np.asarray(self.case.domain.upper) + 0.5 * res.dx), dt=ti.f32)
         self.density_mode = {"continuity": 0, "summation": 1, "shepard": 2}[self.case.sph.density]
         self.variable_h = bool(self.case.sph.variable_h)
+        self.extrapolated_walls = self.case.sph.boundary == "extrapolated"
 
     def _upload(self):
         init = self._init
@@ -572,6 +585,34 @@ class Simulation:
             self.work.h[i] = h
 
     @ti.func
+    def _wall_task(self, i, j, xij, r2, acc: ti.template()):
+        """Adami et al. (2012) eq. (27) sums: liquid pressure plus hydrostatic difference."""
+        if self.props.kind[j] == FLUID:
+            h = self._pair_h(i, j)
+            if r2 < 4.0 * h * h:
+                w = w_cubic(ti.sqrt(r2), h, self.dim)
+                acc[0] += (self.work.p[j] + self.state.rho[j] * self.gravity.dot(xij)) * w
+                acc[1] += w
+
+    @ti.kernel
+    def _wall_pressure(self, n: ti.i32):
+        """Pressure and density of walls and frozen melt extrapolated from the liquid."""
+        for i in range(n):
+            if self.props.kind[i] != FLUID:
+                xi = self.state.x[i]
+                p = 0.0
+                if self.grid.moving_near(xi) > 0:
+                    acc = ti.Vector([0.0, 0.0])
+                    self.grid.for_each_neighbour(i, xi, self.max_support, self._wall_task, acc)
+                    if acc[1] > 0.0:
+                        p = ti.max(acc[0] / acc[1], 0.0)
+                m = self.props.material[i]
+                rho = self.rho0[m] * ti.pow(p / self.B[m] + 1.0, 1.0 / GAMMA)   # eq. (21)
+                self.state.rho[i] = rho
+                self.work.p[i] = p
+                self.work.p_rho2[i] = p / (rho * rho)
+
+    @ti.func
     def _pair_h(self, i, j):
         h = self.h0
         if ti.static(self.variable_h):
@@ -637,7 +678,7 @@ class Simulation:
                     mu_ij = 4.0 * acc.mu * mu_j / (acc.mu + mu_j + 1e-30)
                 acc.a_diss += (mj / (acc.rho * rho_j) * self.xi * mu_ij * vij.dot(xij)
                                / (r2 + self.eta2)) * grad
-                if kind_j != FLUID and r < self.r0:
+                if kind_j == WALL and r < self.r0:
                     # Monaghan (1994) Lennard-Jones wall repulsion, p1 = 12, p2 = 4
                     s = self.r0 / r
                     s2 = s * s
@@ -699,14 +740,12 @@ class Simulation:
             rho_base = self.state.rho_prev[i] if not euler else rho
             drho = self.work.drho[i] + drho_diss_base
             rho_new = rho
-            if ti.static(self.density_mode == 0):
-                rho_new = rho_base + base_dt * drho                              # eq. (16)
-            else:
-                if kind != FLUID:
-                    rho_new = rho_base + base_dt * drho
-            if kind != FLUID:
-                # walls and frozen melt: dynamic boundary particles
-                rho_new = ti.max(rho_new, self.rho0[self.props.material[i]])
+            if kind == FLUID:
+                if ti.static(self.density_mode == 0):
+                    rho_new = rho_base + base_dt * drho                          # eq. (16)
+            elif ti.static(not self.extrapolated_walls):
+                # walls and frozen melt as dynamic boundary particles
+                rho_new = ti.max(rho_base + base_dt * drho, self.rho0[self.props.material[i]])
             self.state.rho_prev[i] = rho
             self.state.rho[i] = rho_new
             self.state.drho_diss_prev[i] = drho_diss
@@ -936,6 +975,8 @@ class Simulation:
                 # summation (18) / Shepard (19): the liquid's density from positions, then pressure
                 self._density(n)
                 self._equation_of_state(n, 1)
+            if self.extrapolated_walls:
+                self._wall_pressure(n)
             self._forces(n)
             if self.thermal_active and self.flow_steps % self.heat_every == 0:
                 self._conduct(n)      # H over the time since the last pass (eq. 24)

@@ -37,3 +37,109 @@ def hydrostatic_errors(sim, depths, rho0=998.2, g=9.81, band=0.003):
     z, p = snap["x"][fl, -1], snap["p"][fl]
     below = z.max() + 0.5 * sim.res.dx - z
     return [float(p[np.abs(below - d) < band].mean() / (rho0 * g * d) - 1) for d in depths]
+
+
+# ---------------------------------------------------------------- thermal cases
+def contact_slabs(spacing=0.001, width=0.04, end_time=17.0):
+    """Two semi-infinite slabs in perfect contact at x = 0.08 m, conduction only (heat-only from
+    the start, no gravity, free edges). k, rho, c_p differ by 10x, 2.8x, 1.8x."""
+    return case_from_dict({
+        "schema": 1, "name": "contact", "dim": 2, "end_time": end_time, "gravity": [0.0, 0.0],
+        "domain": {"lower": [0, 0], "upper": [0.12, width], "walls": "none"},
+        "sph": {"spacing": spacing},
+        "materials": {
+            "hot": {"density": 2500.0, "viscosity": 1e-3, "conductivity": 50.0,
+                    "specific_heat": 900.0},
+            "cold": {"density": 7000.0, "viscosity": 1e-3, "conductivity": 5.0,
+                     "specific_heat": 500.0}},
+        "fluid": [{"material": "hot", "lower": [0, 0], "upper": [0.08, width], "temperature": 600.0},
+                  {"material": "cold", "lower": [0.08, 0], "upper": [0.12, width],
+                   "temperature": 100.0}],
+        "thermal": {"heat_only": "from_start"},
+        "output": {"heat_frame_interval": end_time},
+    })
+
+
+NEUMANN = dict(rho=1000.0, k_s=2.0, k_l=1.0, c_s=1000.0, c_l=1200.0, L=2.0e4, T_m=0.0,
+               half_range=0.25, T_w=-10.0, T_i=5.0)
+
+
+def neumann_bar(spacing=0.001, width=0.06, length=0.08, end_time=300.0, frames=6):
+    """One-dimensional freezing of a melt at T_i against a chill at T_w (x < 0): the two-phase
+    Neumann problem with a 0.5 K freezing range. The chill is a wall of very large conductivity
+    and heat capacity held at T_w on its outer face."""
+    P = NEUMANN
+    return case_from_dict({
+        "schema": 1, "name": "neumann", "dim": 2, "end_time": end_time, "gravity": [0.0, 0.0],
+        "domain": {"lower": [0, 0], "upper": [length, width], "walls": "box",
+                   "wall_faces": ["-x"], "wall_layers": 3},
+        "sph": {"spacing": spacing},
+        "materials": {
+            "pcm": {"density": P["rho"], "viscosity": 1e-3, "conductivity": P["k_l"],
+                    "conductivity_solid": P["k_s"], "specific_heat": P["c_l"],
+                    "specific_heat_solid": P["c_s"], "latent_heat": P["L"],
+                    "solidus": P["T_m"] - P["half_range"], "liquidus": P["T_m"] + P["half_range"],
+                    "critical_solid_fraction": 0.5},
+            "chill": {"density": 1.0e5, "conductivity": 1000.0, "specific_heat": 1.0e4}},
+        "fluid": [{"material": "pcm", "lower": [0, 0], "upper": [length, width],
+                   "temperature": P["T_i"]}],
+        "mould": {"material": "chill", "temperature": P["T_w"], "exterior": "fixed",
+                  "exterior_temperature": P["T_w"]},
+        "thermal": {"heat_only": "from_start", "stop_when_solid": False},
+        "output": {"heat_frame_interval": end_time / frames},
+    })
+
+
+def neumann_lambda():
+    """Root of the two-phase Neumann transcendental equation (Carslaw & Jaeger 1959, sect. 11.2)."""
+    from scipy.optimize import brentq
+    from scipy.special import erf, erfc
+    P = NEUMANN
+    a_s = P["k_s"] / (P["rho"] * P["c_s"])
+    a_l = P["k_l"] / (P["rho"] * P["c_l"])
+    nu = np.sqrt(a_s / a_l)
+    st = P["c_s"] * (P["T_m"] - P["T_w"]) / P["L"]
+
+    def f(lam):
+        return (np.exp(-lam ** 2) / erf(lam)
+                - P["k_l"] * nu * (P["T_i"] - P["T_m"]) / (P["k_s"] * (P["T_m"] - P["T_w"]))
+                * np.exp(-(lam * nu) ** 2) / erfc(lam * nu)
+                - lam * np.sqrt(np.pi) / st)
+    return brentq(f, 1e-4, 3.0), a_s
+
+
+def chilled_slab(htc=200.0, spacing=0.001, thickness=0.01, width=0.04, end_time=100.0, frames=10):
+    """A conducting slab on a chill held at 0 deg C through an interfacial heat-transfer
+    coefficient: Biot number htc L / k = 0.2."""
+    return case_from_dict({
+        "schema": 1, "name": "slab", "dim": 2, "end_time": end_time, "gravity": [0.0, -9.81],
+        "domain": {"lower": [0, 0], "upper": [width, thickness], "walls": "box",
+                   "wall_faces": ["-y"], "wall_layers": 3},
+        "sph": {"spacing": spacing},
+        "materials": {
+            "slab": {"density": 1000.0, "viscosity": 1e-3, "conductivity": 10.0,
+                     "specific_heat": 1000.0},
+            "chill": {"density": 1.0e5, "conductivity": 1000.0, "specific_heat": 1.0e4}},
+        "fluid": [{"material": "slab", "lower": [0, 0], "upper": [width, thickness],
+                   "temperature": 100.0}],
+        "mould": {"material": "chill", "temperature": 0.0, "exterior": "fixed",
+                  "exterior_temperature": 0.0, "interface_htc": htc},
+        "thermal": {"heat_only": "from_start"},
+        "output": {"heat_frame_interval": end_time / frames},
+    })
+
+
+def pour_on_plate(thermal=True, spacing=0.001, end_time=0.3):
+    """A 10 x 20 mm column of A356 at 620 deg C (5 K superheat) collapsing onto a 20 deg C H13
+    plate (left wall, floor and a far right wall)."""
+    return case_from_dict({
+        "schema": 1, "name": "plate", "dim": 2, "end_time": end_time,
+        "domain": {"lower": [0, 0], "upper": [0.2, 0.04], "walls": "box",
+                   "wall_faces": ["-x", "+x", "-y"], "wall_layers": 4},
+        "sph": {"spacing": spacing},
+        "fluid": [{"material": "a356", "lower": [0, 0], "upper": [0.01, 0.02],
+                   "temperature": 620.0}],
+        "mould": {"material": "h13_steel", "temperature": 20.0},
+        "thermal": {"enabled": thermal, "heat_only": "never"},
+        "output": {"fps": 100},
+    })

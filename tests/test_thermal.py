@@ -1,0 +1,200 @@
+"""Heat conduction and solidification against analytic solutions (physics.md eqs. 23-24)."""
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+from scipy.special import erf
+
+from physics_cases import (NEUMANN, chilled_slab, contact_slabs, neumann_bar, neumann_lambda,
+                           pour_on_plate)
+from taichi_cast.materials import PRESETS, enthalpy, phase_law, temperature_and_solid_fraction
+from taichi_cast.simulation import FLUID, FROZEN, WALL, Simulation
+
+
+def _row(snap, y, melt_only=True):
+    """x and T along the lattice row nearest height y, sorted by x."""
+    x, T = snap["x"], snap["T"]
+    ys = np.unique(np.round(x[:, 1], 7))
+    yr = ys[np.argmin(np.abs(ys - y))]
+    sel = np.abs(x[:, 1] - yr) < 1e-7
+    if melt_only:
+        sel &= snap["kind"] != WALL
+    o = np.argsort(x[sel, 0])
+    return x[sel, 0][o], T[sel][o]
+
+
+# ------------------------------------------------------------------- H(T)
+@pytest.mark.parametrize("name", ["a356", "water", "wcb_steel", "silica_sand"])
+def test_enthalpy_inversion_is_exact(name):
+    law = phase_law(PRESETS[name], as_mould=(name == "silica_sand"))
+    T = np.linspace(-50.0, 1700.0, 20001)
+    H = enthalpy(law, T)
+    assert np.all(np.diff(H) > 0)                               # strictly increasing in T
+    T2, fs = temperature_and_solid_fraction(law, H)
+    np.testing.assert_allclose(T2, T, atol=1e-9 * np.abs(T).max())
+    assert np.all((fs >= 0) & (fs <= 1))
+    if PRESETS[name].solidifies and name != "silica_sand":
+        m = PRESETS[name]
+        # latent heat: H jumps by L + c_m (T_l - T_s) across the freezing range
+        assert law.H_l - law.H_s == pytest.approx(m.latent_heat + law.c_m * (law.T_l - law.T_s))
+        assert np.all(fs[T < m.solidus] == 1.0) and np.all(fs[T > m.liquidus] == 0.0)
+
+
+def test_pure_metal_plateau():
+    """solidus = liquidus: H rises by L at one temperature, f_s follows H across the plateau."""
+    law = phase_law(PRESETS["water"])
+    H = np.linspace(law.H_s, law.H_l, 11)
+    T, fs = temperature_and_solid_fraction(law, H)
+    np.testing.assert_allclose(T, 0.0, atol=1e-12)
+    np.testing.assert_allclose(fs, np.linspace(1.0, 0.0, 11), atol=1e-12)
+    assert law.H_l - law.H_s == pytest.approx(333550.0)
+
+
+def test_device_inversion_matches_numpy():
+    """The Taichi H -> (T, f_s) inversion equals the numpy one for melt and mould."""
+    sim = Simulation(pour_on_plate())
+    mat = sim.props.material.to_numpy()
+    rng = np.random.default_rng(3)
+    H = np.empty(sim.n)
+    for k, law in enumerate(sim.laws):
+        sel = mat == k
+        T = rng.uniform(20.0, 900.0, sel.sum())
+        H[sel] = enthalpy(law, T)
+    sim.state.H.from_numpy(H)
+    sim._update_phase(sim.n)
+    T_dev, fs_dev = sim.state.T.to_numpy(), sim.state.fs.to_numpy()
+    for k, law in enumerate(sim.laws):
+        sel = mat == k
+        T_ref, fs_ref = temperature_and_solid_fraction(law, H[sel])
+        np.testing.assert_allclose(T_dev[sel], T_ref, rtol=1e-6, atol=1e-3)
+        np.testing.assert_allclose(fs_dev[sel], fs_ref, atol=1e-6)
+
+
+# ------------------------------------------------------- analytic solutions
+def test_contact_temperature_and_erf_profile():
+    """Two semi-infinite slabs: the interface sits at T_c = (e1 T1 + e2 T2) / (e1 + e2),
+    e = sqrt(k rho c_p), and each side follows the erf solution (Carslaw & Jaeger sect. 2.15)."""
+    case = contact_slabs()
+    sim = Simulation(case)
+    sim.run()
+    snap = sim.snapshot()
+    xr, Tr = _row(snap, 0.02)
+    (k1, r1, c1, T1), (k2, r2, c2, T2) = (50.0, 2500.0, 900.0, 600.0), (5.0, 7000.0, 500.0, 100.0)
+    e1, e2 = np.sqrt(k1 * r1 * c1), np.sqrt(k2 * r2 * c2)
+    Tc = (e1 * T1 + e2 * T2) / (e1 + e2)
+    t, xi = sim.t, 0.08
+    ref = np.where(xr < xi, Tc + (T1 - Tc) * erf((xi - xr) / (2 * np.sqrt(k1 / (r1 * c1) * t))),
+                   Tc - (Tc - T2) * erf((xr - xi) / (2 * np.sqrt(k2 / (r2 * c2) * t))))
+    away = (xr > 0.005) & (xr < 0.115)
+    profile_err = np.abs(Tr - ref)[away].max() / (T1 - T2)
+    left, right = xr < xi, xr > xi
+    # interface temperature: each side's profile extrapolated linearly to x = 0.08
+    T_left = Tr[left][-1] + 0.5 * (Tr[left][-1] - Tr[left][-2])
+    T_right = Tr[right][0] - 0.5 * (Tr[right][1] - Tr[right][0])
+    contact_err = abs(0.5 * (T_left + T_right) - Tc) / (T1 - T2)
+    print(f"contact: T_c {Tc:.2f}, SPH {0.5 * (T_left + T_right):.2f}, error {contact_err:.2%} "
+          f"of T1 - T2; profile max error {profile_err:.2%}")
+    assert contact_err < 0.01
+    assert profile_err < 0.02
+
+
+def test_neumann_solidification_front():
+    """Freezing against a chill: front s(t) = 2 lambda sqrt(alpha_s t) of the two-phase Neumann
+    solution within 5 % once it is 7 spacings in."""
+    lam, alpha_s = neumann_lambda()
+    case = neumann_bar()
+    sim = Simulation(case)
+    snaps = []
+    sim.run(on_frame=lambda s, k: snaps.append(s.snapshot()))
+    errs = []
+    for snap in snaps[1:]:
+        xr, Tr = _row(snap, 0.03)
+        k = int(np.flatnonzero(Tr >= NEUMANN["T_m"])[0])
+        front = xr[k - 1] + (NEUMANN["T_m"] - Tr[k - 1]) / (Tr[k] - Tr[k - 1]) * (xr[k] - xr[k - 1])
+        ref = 2 * lam * np.sqrt(alpha_s * snap["t"])
+        errs.append((float(snap["t"]), front, ref, front / ref - 1))
+    for t, s, ref, e in errs:
+        print(f"Neumann t = {t:5.0f} s: front {s * 1e3:.2f} mm, analytic {ref * 1e3:.2f} mm, "
+              f"error {e:+.2%}")
+    assert len(errs) >= 5
+    assert max(abs(e) for *_, e in errs) < 0.05
+    # the solidified region is solid: f_s = 1 behind the front, and it was recorded
+    last = snaps[-1]
+    behind = (last["kind"] != WALL) & (last["x"][:, 0] < 0.5 * errs[-1][1])
+    assert np.all(last["fs"][behind] == 1.0) and np.all(last["t_solid"][behind] > 0)
+
+
+def test_interface_htc_cooling_rate():
+    """A slab on a chill through h_c (Biot 0.2): the mean temperature decays at the rate
+    zeta_1^2 alpha / L^2 with zeta tan zeta = Bi (Carslaw & Jaeger sect. 3.11)."""
+    h_c, k, rho_c, L = 200.0, 10.0, 1.0e6, 0.01
+    sim = Simulation(chilled_slab(htc=h_c, thickness=L))
+    times, means = [], []
+
+    def frame(s, _):
+        snap = s.snapshot()
+        melt = snap["kind"] != WALL
+        times.append(float(snap["t"]))
+        means.append(float(snap["T"][melt].mean()))
+
+    sim.run(on_frame=frame)
+    t, T = np.array(times), np.array(means)
+    late = t >= 30.0
+    rate = -np.polyfit(t[late], np.log(T[late]), 1)[0]
+    zeta = brentq(lambda z: z * np.tan(z) - h_c * L / k, 1e-6, np.pi / 2 - 1e-9)
+    ref = zeta ** 2 * k / rho_c / L ** 2
+    print(f"interface h_c: decay rate {rate:.5f} 1/s, analytic {ref:.5f} 1/s "
+          f"({rate / ref - 1:+.2%})")
+    assert rate == pytest.approx(ref, rel=0.05)
+    # and without the contact resistance it cools much faster
+    fast = Simulation(chilled_slab(htc=1e9, thickness=L, end_time=10.0, frames=1))
+    fast.run()
+    assert fast.snapshot()["T"][fast.snapshot()["kind"] != WALL].mean() < T[t == 10.0][0] - 10.0
+
+
+# --------------------------------------------------------------- conservation
+def test_insulated_box_conserves_enthalpy():
+    """Melt poured onto a cold plate in an adiabatic box, with flow, freezing and latent heat:
+    sum m H stays constant to 1e-4 (relative), and to 1e-3 of the heat the melt gave up."""
+    sim = Simulation(pour_on_plate(end_time=0.15))
+    melt0 = None
+    sim.run()
+    bal = sim.enthalpy_balance()
+    snap = sim.snapshot()
+    melt = snap["kind"] != WALL
+    given = float(np.sum(snap["mass"][melt] * (
+        enthalpy(sim.laws[0], np.full(melt.sum(), 620.0)) - snap["H"][melt])))
+    print(f"enthalpy: imbalance {bal['imbalance_relative']:.2e} of the total, "
+          f"{abs(bal['imbalance_J']) / given:.2e} of the {given:.4g} J/m the melt gave up")
+    assert given > 0 and np.sum(snap["kind"] == FROZEN) > 0
+    assert abs(bal["imbalance_relative"]) < 1e-4
+    assert abs(bal["imbalance_J"]) < 1e-3 * given
+    assert bal["through_exterior_J"] == 0.0
+
+
+# ------------------------------------------------------------------ freezing
+def test_melt_freezes_on_cold_plate_and_stops():
+    """Frozen particles never move; the melt stops where it froze, short of where the same melt
+    spreads without heat transfer."""
+    frames = []
+    sim = Simulation(pour_on_plate())
+    sim.run(on_frame=lambda s, k: frames.append(s.snapshot()))
+    frozen_at = {}
+    for snap in frames:
+        for i in np.flatnonzero(snap["kind"] == FROZEN):
+            if i not in frozen_at:
+                frozen_at[i] = snap["x"][i].copy()
+            np.testing.assert_array_equal(snap["x"][i], frozen_at[i])
+            assert snap["t_frozen"][i] >= 0 and np.all(snap["v"][i] == 0)
+    assert len(frozen_at) > 20
+    hot = Simulation(pour_on_plate(thermal=False))
+    hot.run()
+    front_cold = frames[-1]["x"][frames[-1]["kind"] != WALL, 0].max()
+    hot_snap = hot.snapshot()
+    front_hot = hot_snap["x"][hot_snap["kind"] != WALL, 0].max()
+    print(f"front with freezing {front_cold * 1e3:.1f} mm, without {front_hot * 1e3:.1f} mm")
+    assert front_cold < front_hot - 0.02
+    # and it has stopped: the front did not move over the last 0.1 s
+    fronts = [f["x"][f["kind"] != WALL, 0].max() for f in frames]
+    assert fronts[-1] - fronts[-11] < sim.res.dx
+    # mass is unchanged by freezing
+    assert sim.fluid_mass() == pytest.approx(sim.initial_mass, rel=1e-6)
