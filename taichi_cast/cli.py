@@ -70,6 +70,14 @@ def cmd_run(args) -> int:
         print(f"{case.name}: {m['steps']} steps to t = {m['simulated_time']:.4g} s, "
               f"{m['particles']['total']} particles, {m['wall_s']:.1f} s; "
               f"{m['frames']} frames in {out / 'frames'}")
+        sol = m["solidification"]
+        if sol.get("heat_only_since_s") is not None:
+            print(f"  heat-only stage from t = {sol['heat_only_since_s']:.4g} s "
+                  f"({sol['heat_only_reason']})")
+        if sol.get("time_to_full_solidification_s") is not None:
+            c = ", ".join(f"{v:.4g}" for v in sol["last_to_freeze"]["centroid_m"])
+            print(f"  all melt solid at t = {sol['time_to_full_solidification_s']:.4g} s; "
+                  f"last to freeze around ({c}) m")
     return 0
 
 

@@ -1,9 +1,12 @@
 """Running a case to disk: frames, resolved case and the run manifest.
 
 Layout of an output folder (a contract other scripts rely on):
-    DIR/frames/frame_00000.npz ...  t, x, v, rho, p, T, kind, material (see Simulation.snapshot)
+    DIR/frames/frame_00000.npz ...  t, x, v, rho, p, T, H, fs, kind, material, mass, t_frozen,
+                                    t_solid, cooling_rate, thermal_gradient, niyama
+                                    (see Simulation.snapshot)
     DIR/case.resolved.toml          the case with every default and derived value filled in
-    DIR/run.json                    versions, arch, particle counts, steps, timings, status
+    DIR/run.json                    versions, arch, particle counts, steps, timings, status, the
+                                    stages (flow / heat-only) and the solidification summary
 Files are written to a temporary name and renamed, so a file that exists is complete.
 """
 from __future__ import annotations
@@ -74,9 +77,12 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
     manifest = {
         "case": case.name, "status": "running", "arch": arch, "versions": versions(),
         "particles": sim.counts(), "materials": sim.material_names,
-        "kind_codes": {"0": "fluid", "1": "wall"},
+        "kind_codes": {"0": "fluid", "1": "wall", "2": "frozen"},
         "resolved": {"h0": sim.res.h0, "support_radius": sim.res.support,
-                     "sound_speed": sim.res.sound_speed, "wall_layers": sim.res.wall_layers},
+                     "sound_speed": sim.res.sound_speed, "wall_layers": sim.res.wall_layers,
+                     "thermal_active": sim.thermal_active, "heat_every": sim.heat_every,
+                     "diffusion_dt": sim.dt_heat if sim.thermal_active else None,
+                     "interface_constant": sim.interface_C},
         "end_time": end, "frames": 0, "steps": 0, "simulated_time": 0.0,
         "setup_s": setup_s, "wall_s": 0.0, "command": sys.argv,
         "warnings": list(sim.res.warnings),
@@ -90,8 +96,10 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
     bar = None
     if not quiet:
         from tqdm import tqdm
+        # a log file (not a terminal) gets a line every 10 s instead of a redraw every 0.1 s
         bar = tqdm(total=end, unit="s(sim)", bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s "
-                   "[{elapsed}<{remaining}]", file=sys.stderr)
+                   "[{elapsed}<{remaining}]", file=sys.stderr,
+                   mininterval=0.1 if sys.stderr.isatty() else 10.0)
 
     def on_frame(s, k):
         write_frame(frames_dir / f"frame_{k:05d}.npz", s.snapshot())
@@ -117,7 +125,10 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
             "steps": sim.steps, "simulated_time": sim.t, "wall_s": time.perf_counter() - t0,
             "compile_s": sim.compile_s, "health": sim.health(),
             "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.fluid_mass(),
+            "stages": sim.stage_stats(), "solidification": sim.solidification_summary(),
         })
+        if sim.finished and manifest["status"] == "completed":
+            manifest["status"] = "completed (all melt solid)"
         if sim.steps:
             manifest["particle_steps_per_s"] = sim.n * sim.steps / max(manifest["wall_s"], 1e-9)
         write_manifest()

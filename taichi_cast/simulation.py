@@ -1039,11 +1039,17 @@ class Simulation:
         if self._stage_started is None:
             self._stage_clock_switch()
         k = 0
+        mft = self.case.thermal.max_flow_time if self.thermal_active else None
         while self.t < t_target * (1 - 1e-12) and not self.finished:
-            self.step(t_target)
+            switch_due = (mft is not None and self.stage == "flow"
+                          and self.case.thermal.heat_only != "never")
+            # the flow stage ends exactly at max_flow_time
+            self.step(min(t_target, mft) if switch_due and mft > self.t else t_target)
             if self.compile_s is None:
                 self.compile_s = time.perf_counter() - start
             k += 1
+            if switch_due and self.t >= mft * (1 - 1e-12):
+                self._check_stage()
             if k % check_every == 0:
                 self.check_health()
                 self._check_stage()

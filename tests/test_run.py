@@ -8,19 +8,22 @@ import numpy as np
 import pytest
 
 from conftest import MOULDS
-from physics_cases import dambreak_2d
+from physics_cases import dambreak_2d, pour_on_plate
 from taichi_cast.simulation import Simulation
 
 SHIPPED = sorted(MOULDS.glob("*.toml"))
 
 
-def test_same_case_twice_gives_identical_snapshots():
+@pytest.mark.parametrize("make", [lambda: dambreak_2d(spacing=0.005, sort_every=3),
+                                  lambda: pour_on_plate(spacing=0.002, end_time=0.05)],
+                         ids=["flow", "thermal"])
+def test_same_case_twice_gives_identical_snapshots(make):
     snaps = []
     for _ in range(2):
-        sim = Simulation(dambreak_2d(spacing=0.005, sort_every=3))
+        sim = Simulation(make())
         sim.advance_to(0.03)
         snaps.append(sim.snapshot())
-    for key in ("x", "v", "rho", "p"):
+    for key in ("x", "v", "rho", "p", "T", "H", "fs", "kind", "t_frozen"):
         assert np.array_equal(snaps[0][key], snaps[1][key]), key
     assert snaps[0]["t"] == snaps[1]["t"]
 
@@ -49,11 +52,35 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
         n = manifest["particles"]["total"]
         dim = f["x"].shape[1]
         for key, shape in (("x", (n, dim)), ("v", (n, dim)), ("rho", (n,)), ("p", (n,)),
-                           ("T", (n,)), ("kind", (n,)), ("material", (n,))):
+                           ("T", (n,)), ("H", (n,)), ("fs", (n,)), ("kind", (n,)),
+                           ("material", (n,)), ("t_frozen", (n,)), ("t_solid", (n,)),
+                           ("cooling_rate", (n,)), ("thermal_gradient", (n,)), ("niyama", (n,))):
             assert f[key].shape == shape, key
-        assert set(np.unique(f["kind"])) <= {0, 1}
+        assert set(np.unique(f["kind"])) <= {0, 1, 2}
     resolved = (out / "case.resolved.toml").read_text()
     assert "sound_speed" in resolved and "wall_layers" in resolved
+
+
+def test_casting_case_goes_heat_only_through_the_cli(tmp_path):
+    """The shipped sand casting, with the flow cut at 10 ms: the heat-only stage takes over and
+    steps far larger; every output records it."""
+    out = tmp_path / "sand"
+    r = _cli("run", str(MOULDS / "solidify_sand_2d.toml"), "--out", str(out), "--end-time", "4",
+             "--set", "thermal.max_flow_time=0.01", "--set", "output.heat_frame_interval=1.0",
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "run.json").read_text())
+    st = m["stages"]
+    assert m["solidification"]["heat_only_since_s"] == pytest.approx(0.01, abs=1e-4)
+    assert st["heat"]["steps"] > 0 and st["flow"]["steps"] > 0
+    assert st["heat"]["mean_dt_s"] > 50 * st["flow"]["mean_dt_s"]
+    assert abs(m["solidification"]["enthalpy"]["imbalance_relative"]) < 1e-6
+    frames = sorted((out / "frames").glob("frame_*.npz"))
+    with np.load(frames[-1]) as f:
+        assert float(f["t"]) == pytest.approx(4.0)
+        melt = f["kind"] != 1
+        assert f["T"][melt].min() < 700.0 and f["T"][~melt].max() > 20.0   # heat has moved
+        assert np.all(f["v"][melt] == 0)
 
 
 def test_set_override_and_resolved_case(tmp_path):
