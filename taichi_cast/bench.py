@@ -5,6 +5,11 @@ spacing chosen so the column holds about N particles. The first step is timed se
 includes Taichi's compilation, `compile_s`), then `warmup` steps run untimed, then `steps` steps
 are timed. `pair_interactions_per_s` = fluid particle-steps/s x mean neighbours of a fluid
 particle, the figure that compares codes with different kernel supports.
+
+With `thermal=True` the column is A356 at 700 deg C in an H13 die at 200 deg C: the flow steps then
+include the conduction pass (eq. 24) every `heat_every` steps, the conduction pass is timed alone,
+and after the flow steps the run enters the heat-only stage and times as many conduction-only steps.
+The ratios compare the two stages measured in the same run on the same particles.
 """
 from __future__ import annotations
 
@@ -17,24 +22,30 @@ from .case import case_from_dict
 COLUMN = 0.2
 
 
-def bench_case(particles: int, support_ratio: float | None):
+def bench_case(particles: int, support_ratio: float | None, thermal: bool = False):
     dx = COLUMN * (2.0 / particles) ** (1.0 / 3.0)
     sph = {"spacing": dx}
     if support_ratio is not None:
         sph["smoothing_ratio"] = support_ratio / 2.0
+    fluid = {"material": "water", "lower": [0, 0, 0], "upper": [COLUMN, COLUMN, 2 * COLUMN]}
+    extra = {}
+    if thermal:
+        fluid.update(material="a356", temperature=700.0)
+        extra = {"mould": {"material": "h13_steel", "temperature": 200.0},
+                 "thermal": {"heat_only": "never"}}
     return case_from_dict({
         "schema": 1, "name": "bench_dambreak_3d", "dim": 3, "end_time": 10.0,
         "domain": {"lower": [0, 0, 0], "upper": [4 * COLUMN, COLUMN, 2.5 * COLUMN], "walls": "box"},
-        "sph": sph,
-        "fluid": [{"material": "water", "lower": [0, 0, 0], "upper": [COLUMN, COLUMN, 2 * COLUMN]}],
+        "sph": sph, "fluid": [fluid], **extra,
     }, source="bench")
 
 
 def run_bench(particles: int = 100_000, steps: int = 100, warmup: int = 20,
-              support_ratio: float | None = None, arch: str = "cpu") -> dict:
+              support_ratio: float | None = None, arch: str = "cpu",
+              thermal: bool = False) -> dict:
     from .simulation import FLUID, Simulation
 
-    case = bench_case(particles, support_ratio)
+    case = bench_case(particles, support_ratio, thermal)
     t0 = time.perf_counter()
     sim = Simulation(case, arch=arch)
     setup_s = time.perf_counter() - t0
@@ -45,11 +56,13 @@ def run_bench(particles: int = 100_000, steps: int = 100, warmup: int = 20,
     for _ in range(warmup):
         sim.step()
     sim.t_field[None]
+    t_sim0 = sim.t
     t0 = time.perf_counter()
     for _ in range(steps):
         sim.step()
     sim.t_field[None]
     elapsed = time.perf_counter() - t0
+    flow_dt = (sim.t - t_sim0) / steps
     sim.check_health()
     counts = sim.neighbour_counts()
     kind = sim.props.kind.to_numpy()
@@ -57,7 +70,7 @@ def run_bench(particles: int = 100_000, steps: int = 100, warmup: int = 20,
     s_per_step = elapsed / steps
     fluid_ps = sim.n_fluid / s_per_step
     import taichi as ti
-    return {
+    res = {
         "arch": arch,
         "particles_fluid": sim.n_fluid,
         "particles_wall": sim.n_wall,
@@ -74,4 +87,37 @@ def run_bench(particles: int = 100_000, steps: int = 100, warmup: int = 20,
         "pair_interactions_per_s": fluid_ps * nbr_fluid,
         "simulated_time_s": sim.t,
         "taichi": ".".join(map(str, ti.__version__)),
+    }
+    if thermal:
+        res.update(_bench_heat(sim, steps, s_per_step, flow_dt))
+    return res
+
+
+def _bench_heat(sim, steps: int, s_per_flow_step: float, flow_dt: float) -> dict:
+    passes = 10
+    t0 = time.perf_counter()
+    for _ in range(passes):
+        sim._conduct(sim.n)
+    sim.t_field[None]
+    conduct_s = (time.perf_counter() - t0) / passes
+    sim.enter_heat_only("bench")
+    sim.step()                      # compiles the heat-only time step
+    t_sim0 = sim.t
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    sim.t_field[None]
+    heat_s = (time.perf_counter() - t0) / steps
+    heat_dt = (sim.t - t_sim0) / steps
+    sim.check_health()
+    return {
+        "heat_every": sim.heat_every,
+        "conduction_pass_s": conduct_s,
+        "conduction_share_of_flow_step": conduct_s / sim.heat_every / s_per_flow_step,
+        "flow_dt_s": flow_dt,
+        "heat_only_s_per_step": heat_s,
+        "heat_only_dt_s": heat_dt,
+        "heat_only_step_cost_ratio": heat_s / s_per_flow_step,
+        "heat_only_dt_ratio": heat_dt / flow_dt,
+        "heat_only_simulated_time_speedup": (heat_dt / heat_s) / (flow_dt / s_per_flow_step),
     }

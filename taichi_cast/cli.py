@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--support-ratio", type=_positive_float, default=None,
                    help="support radius in units of dx (default 2 x smoothing_ratio = 2.6)")
     b.add_argument("--arch", choices=ARCHES, default="cpu")
+    b.add_argument("--thermal", action="store_true",
+                   help="A356 in an H13 die: time the conduction pass and the heat-only stage too")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -88,7 +90,7 @@ def cmd_bench(args) -> int:
         raise TaichiCastError(f"--support-ratio {args.support_ratio} is outside 1.8..5.0 "
                               f"(support radius in units of dx; 2 is the common choice).")
     res = run_bench(particles=args.particles, steps=args.steps, warmup=args.warmup,
-                    support_ratio=args.support_ratio, arch=args.arch)
+                    support_ratio=args.support_ratio, arch=args.arch, thermal=args.thermal)
     if args.json:
         print(json.dumps(res))
     else:
