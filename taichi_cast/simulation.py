@@ -125,7 +125,7 @@ TOUCH_RADIUS = 1.5     # in dx: a melt particle this close to solid is attached 
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 260  # all per-particle fields incl. sort buffers, measured from the layout
+BYTES_PER_PARTICLE = 310  # 3D: props 20 + state 76 + record 16 (each twice, for sorting) + work 76 + grid 8
 MAX_CELLS = 200_000_000
 VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 

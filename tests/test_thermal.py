@@ -198,3 +198,52 @@ def test_melt_freezes_on_cold_plate_and_stops():
     assert fronts[-1] - fronts[-11] < sim.res.dx
     # mass is unchanged by freezing
     assert sim.fluid_mass() == pytest.approx(sim.initial_mass, rel=1e-6)
+
+
+def test_convection_exterior_loses_h_area_dT():
+    """A uniform mould at 300 deg C in 20 deg C air: over a short time the heat through the outer
+    surface is h_ext x (outer perimeter of the box mould) x (T - T_ext) x t, and the mould's
+    enthalpy falls by exactly that amount."""
+    from taichi_cast.case import case_from_dict
+    layers, dx, W, Hh = 4, 0.002, 0.04, 0.03
+    case = case_from_dict({
+        "schema": 1, "name": "air", "dim": 2, "end_time": 2.0,
+        "domain": {"lower": [0, 0], "upper": [W, Hh], "wall_layers": layers},
+        "sph": {"spacing": dx},
+        "fluid": [{"material": "water", "lower": [0, 0], "upper": [W, 0.01], "temperature": 80.0}],
+        "mould": {"material": "h13_steel", "temperature": 300.0, "exterior": "convection",
+                  "exterior_temperature": 20.0, "exterior_htc": 15.0},
+        "thermal": {"heat_only": "from_start"},
+        "output": {"heat_frame_interval": 2.0}})
+    sim = Simulation(case)
+    sim.run()
+    perimeter = 2 * (W + 2 * layers * dx) + 2 * (Hh + 2 * layers * dx)
+    expected = -15.0 * perimeter * (300.0 - 20.0) * sim.t
+    bal = sim.enthalpy_balance()
+    # the outer layer cools by a fraction of a kelvin in 2 s, so the flux stays within 0.5 %
+    assert bal["through_exterior_J"] == pytest.approx(expected, rel=5e-3)
+    assert abs(bal["imbalance_J"]) < 1e-6 * abs(expected) + 1e-9 * abs(bal["initial_J"])
+
+
+@pytest.mark.parametrize("moving", [False, True], ids=["tank_at_rest", "dam_break"])
+def test_heat_only_stage_starts_when_the_melt_rests(moving):
+    """A tank at rest switches to heat-only after rest_time; a collapsing column does not."""
+    from physics_cases import dambreak_2d, tank_2d
+    base = dambreak_2d(spacing=0.005, end_time=0.2) if moving else tank_2d(spacing=0.01,
+                                                                           end_time=0.2)
+    case = base.model_copy(update={
+        "mould": base.model_validate({**base.to_dict(), "mould": {
+            "material": "h13_steel", "temperature": 60.0}}).mould,
+        "thermal": base.thermal.model_copy(update={"rest_time": 0.05})})
+    sim = Simulation(case)
+    sim.run()
+    stats = sim.stage_stats()
+    if moving:
+        assert sim.heat_only_since is None and stats["heat"]["steps"] == 0
+    else:
+        assert sim.heat_only_since == pytest.approx(0.05, abs=0.01)
+        assert "at rest" in sim.heat_only_reason
+        assert stats["heat"]["mean_dt_s"] > 20 * stats["flow"]["mean_dt_s"]
+        # the warm mould heated the water
+        snap = sim.snapshot()
+        assert snap["T"][snap["kind"] == FLUID].max() > 20.01   # 0.02 K at dx = 10 mm, 0.2 s
