@@ -56,7 +56,7 @@ def resolved_case(case: Case, sim) -> Case:
 def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | None = None,
              quiet: bool = False, overwrite: bool = True) -> dict:
     """Simulate `case` and write frames, case.resolved.toml and run.json into `out`."""
-    from .simulation import Simulation  # imports taichi; keep the CLI's --help fast
+    from .simulation import KIND_NAMES, Simulation  # imports taichi; keep the CLI's --help fast
 
     out = Path(out)
     frames_dir = out / "frames"
@@ -77,7 +77,7 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
     manifest = {
         "case": case.name, "status": "running", "arch": arch, "versions": versions(),
         "particles": sim.counts(), "materials": sim.material_names,
-        "kind_codes": {"0": "fluid", "1": "wall", "2": "frozen"},
+        "kind_codes": {str(k): name for k, name in KIND_NAMES.items()},
         "resolved": {"h0": sim.res.h0, "support_radius": sim.res.support,
                      "sound_speed": sim.res.sound_speed, "wall_layers": sim.res.wall_layers,
                      "thermal_active": sim.thermal_active, "heat_every": sim.heat_every,

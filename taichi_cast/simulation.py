@@ -698,8 +698,13 @@ class Simulation:
             acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0, v=self.state.v[i], rho=self.state.rho[i],
                                   p_rho2=self.work.p_rho2[i], mu=self.work.mu[i], rho0=self.rho0[m],
                                   kind=kind_i, material=m)
-            # a wall particle's density changes only through liquid near it
-            if kind_i == FLUID or self.grid.moving_near(xi) > 0:
+            # a wall particle's density changes only through liquid near it, and only dynamic
+            # boundary particles need that change (extrapolated walls take it from _wall_pressure)
+            scan = kind_i == FLUID
+            if ti.static(not self.extrapolated_walls):
+                if not scan:
+                    scan = self.grid.moving_near(xi) > 0
+            if scan:
                 self.grid.for_each_neighbour(i, xi, self.max_support, self._force_task, acc)
             a = ti.Vector.zero(ti.f32, self.dim)
             a_diss = ti.Vector.zero(ti.f32, self.dim)
