@@ -64,11 +64,12 @@ NEUMANN = dict(rho=1000.0, k_s=2.0, k_l=1.0, c_s=1000.0, c_l=1200.0, L=2.0e4, T_
                half_range=0.25, T_w=-10.0, T_i=5.0)
 
 
-def neumann_bar(spacing=0.001, width=0.06, length=0.08, end_time=300.0, frames=6):
+def neumann_bar(spacing=0.001, width=0.06, length=0.08, end_time=300.0, frames=6,
+                half_range=NEUMANN["half_range"]):
     """One-dimensional freezing of a melt at T_i against a chill at T_w (x < 0): the two-phase
-    Neumann problem with a 0.5 K freezing range. The chill is a wall of very large conductivity
-    and heat capacity held at T_w on its outer face."""
-    P = NEUMANN
+    Neumann problem with a 2 x half_range freezing range (0 = a pure substance). The chill is a
+    wall of very large conductivity and heat capacity held at T_w on its outer face."""
+    P = dict(NEUMANN, half_range=half_range)
     return case_from_dict({
         "schema": 1, "name": "neumann", "dim": 2, "end_time": end_time, "gravity": [0.0, 0.0],
         "domain": {"lower": [0, 0], "upper": [length, width], "walls": "box",

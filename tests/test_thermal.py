@@ -97,26 +97,34 @@ def test_contact_temperature_and_erf_profile():
     assert profile_err < 0.02
 
 
-def test_neumann_solidification_front():
+@pytest.mark.parametrize("half_range, from_t", [(0.25, 0.0), (0.0, 100.0)],
+                         ids=["narrow_range", "pure_substance"])
+def test_neumann_solidification_front(half_range, from_t):
     """Freezing against a chill: front s(t) = 2 lambda sqrt(alpha_s t) of the two-phase Neumann
-    solution within 5 % once it is 7 spacings in."""
+    solution within 5 % (a 0.5 K range from 7 spacings in; a pure substance, whose front advances
+    one particle at a time, from 10 spacings in)."""
     lam, alpha_s = neumann_lambda()
-    case = neumann_bar()
-    sim = Simulation(case)
+    sim = Simulation(neumann_bar(half_range=half_range))
     snaps = []
     sim.run(on_frame=lambda s, k: snaps.append(s.snapshot()))
     errs = []
     for snap in snaps[1:]:
-        xr, Tr = _row(snap, 0.03)
-        k = int(np.flatnonzero(Tr >= NEUMANN["T_m"])[0])
-        front = xr[k - 1] + (NEUMANN["T_m"] - Tr[k - 1]) / (Tr[k] - Tr[k - 1]) * (xr[k] - xr[k - 1])
+        x = snap["x"]
+        ys = np.unique(np.round(x[:, 1], 7))
+        row = (np.abs(x[:, 1] - ys[np.argmin(np.abs(ys - 0.03))]) < 1e-7) & (snap["kind"] != WALL)
+        o = np.argsort(x[row, 0])
+        xr, fs = x[row, 0][o], snap["fs"][row][o]
+        # the front: f_s = 1/2 (T = T_m for the narrow range), interpolated along the row
+        k = int(np.flatnonzero(fs <= 0.5)[0])
+        front = xr[k - 1] + (fs[k - 1] - 0.5) / (fs[k - 1] - fs[k]) * (xr[k] - xr[k - 1])
         ref = 2 * lam * np.sqrt(alpha_s * snap["t"])
         errs.append((float(snap["t"]), front, ref, front / ref - 1))
     for t, s, ref, e in errs:
-        print(f"Neumann t = {t:5.0f} s: front {s * 1e3:.2f} mm, analytic {ref * 1e3:.2f} mm, "
-              f"error {e:+.2%}")
-    assert len(errs) >= 5
-    assert max(abs(e) for *_, e in errs) < 0.05
+        print(f"Neumann ({half_range} K) t = {t:5.0f} s: front {s * 1e3:.2f} mm, analytic "
+              f"{ref * 1e3:.2f} mm, error {e:+.2%}")
+    checked = [e for t, *_, e in errs if t >= from_t]
+    assert len(checked) >= 5
+    assert max(abs(e) for e in checked) < 0.05
     # the solidified region is solid: f_s = 1 behind the front, and it was recorded
     last = snaps[-1]
     behind = (last["kind"] != WALL) & (last["x"][:, 0] < 0.5 * errs[-1][1])
