@@ -7,6 +7,7 @@ version. Unknown keys are rejected with their path and the nearest valid name.
 from __future__ import annotations
 
 import difflib
+import math
 import sys
 from pathlib import Path
 from typing import Any, Literal, Optional
@@ -133,10 +134,18 @@ class FluidBlock(_Strict):
                                                            viscosity=self.viscosity)
 
 
+class Section(_Strict):
+    normal: Literal["x", "y", "z"] = Field(description="axis normal to the cutting plane")
+    offset: float = Field(0.0, description="position of the plane along that axis, m (after "
+                                           "units and transform)")
+
+
 class Mould(_Strict):
-    """Thermal description of the walls (the box walls now; STL moulds later)."""
-    material: str = Field(description="mould material: a preset (" + ", ".join(PRESETS)
-                                      + ") or a [materials] entry")
+    """The mould: its thermal description, and optionally its geometry from an STL file (without
+    one, the box walls of [domain] are the mould)."""
+    material: Optional[str] = Field(
+        None, description="mould material: a preset (" + ", ".join(PRESETS)
+                          + ") or a [materials] entry; none = adiabatic walls")
     temperature: float = Field(20.0, description="initial mould temperature, deg C")
     exterior: Literal["adiabatic", "fixed", "convection"] = Field(
         "adiabatic", description="outer surface: no flux | held at exterior_temperature | "
@@ -147,6 +156,47 @@ class Mould(_Strict):
     interface_htc: Optional[float] = Field(
         None, gt=0, description="metal/mould heat-transfer coefficient, W/m^2/K (sand ~400-800, "
                                 "metal dies ~1000-5000); default: perfect contact")
+    # geometry from STL
+    stl: Optional[str] = Field(None, description="STL file, relative to the case file")
+    units: Literal["m", "mm", "in"] = Field("m", description="units of the STL's coordinates")
+    role: Literal["cavity", "mould"] = Field(
+        "cavity", description="'cavity': the STL is the casting, the mould is built around it; "
+                              "'mould': the STL is the mould body with the cavity inside")
+    scale: float = Field(1.0, gt=0, description="extra scale factor after units")
+    rotate: list[float] = Field([0.0, 0.0, 0.0], description="degrees about x, then y, then z")
+    translate: list[float] = Field([0.0, 0.0, 0.0], description="m, after rotation")
+    wall_layers: Optional[int] = Field(
+        None, ge=1, le=60, description="layers of mould particles around the cavity")
+    thickness: Optional[float] = Field(
+        None, gt=0, description="mould thickness, m (instead of wall_layers)")
+    seed: Optional[list[float]] = Field(
+        None, description="role = 'mould': a point inside the cavity, m (x, y, z)")
+    opening: Literal["top", "none"] = Field(
+        "top", description="role = 'cavity': leave the cavity's highest layer (the pouring cup's "
+                           "mouth) open, or close the mould all round")
+    section: Optional[Section] = Field(None, description="2D cases: the plane cut from the STL")
+    repair: bool = Field(False, description="let trimesh fill holes of a mesh that is not "
+                                            "watertight")
+
+    @field_validator("rotate", "translate", "seed")
+    @classmethod
+    def _three(cls, v):
+        if v is not None and len(v) != 3:
+            raise ValueError(f"needs 3 components (x, y, z), got {len(v)}")
+        return v
+
+    @model_validator(mode="after")
+    def _layers_or_thickness(self) -> "Mould":
+        if self.wall_layers is not None and self.thickness is not None:
+            raise ValueError("give mould.wall_layers or mould.thickness, not both")
+        return self
+
+    def layers(self, dx: float, default: int) -> int:
+        if self.wall_layers is not None:
+            return self.wall_layers
+        if self.thickness is not None:
+            return max(1, int(math.ceil(self.thickness / dx - 1e-9)))
+        return default
 
     @field_validator("temperature", "exterior_temperature")
     @classmethod
@@ -189,7 +239,8 @@ class Case(_Strict):
     end_time: float = Field(gt=0, description="simulated time to run, s")
     gravity: Optional[list[float]] = Field(
         None, description="m/s^2; default -9.81 along the last axis")
-    domain: Domain
+    domain: Optional[Domain] = Field(
+        None, description="required unless [mould] has an stl (then it is the STL's box)")
     sph: SPHSettings
     fluid: list[FluidBlock] = Field(min_length=1)
     materials: dict[str, MaterialSpec] = Field(
@@ -214,9 +265,25 @@ class Case(_Strict):
             if value is not None and len(value) != length:
                 raise ValueError(f"{name} has {len(value)} components but dim = {d}; give {d}")
 
+        stl = self.mould is not None and self.mould.stl is not None
+        if stl and d == 2 and self.mould.section is None:
+            raise ValueError("a 2D case with mould.stl needs mould.section, the plane to cut from "
+                             "the STL, e.g. section = {normal = \"y\", offset = 0.0}")
+        if stl and self.mould.role == "mould" and self.mould.seed is None:
+            raise ValueError("mould.role = 'mould' needs mould.seed, a point inside the cavity "
+                             "(x, y, z in m)")
+        for k, blk in enumerate(self.fluid):
+            vec(f"fluid[{k}].lower", blk.lower)
+            vec(f"fluid[{k}].upper", blk.upper)
+            vec(f"fluid[{k}].velocity", blk.velocity)
+        vec("gravity", self.gravity)
+        if self.domain is None:
+            if not stl:
+                raise ValueError("missing key 'domain': add a [domain] table (lower, upper), or "
+                                 "give [mould] stl")
+            return self
         vec("domain.lower", self.domain.lower)
         vec("domain.upper", self.domain.upper)
-        vec("gravity", self.gravity)
         lo, hi = self.domain.lower, self.domain.upper
         if any(a >= b for a, b in zip(lo, hi)):
             raise ValueError(f"domain.lower {lo} must be below domain.upper {hi} on every axis")
@@ -226,9 +293,6 @@ class Case(_Strict):
                              f"use a smaller spacing or a larger domain")
         tol = 1e-9 * max(abs(v) for v in lo + hi) + 1e-12
         for k, blk in enumerate(self.fluid):
-            vec(f"fluid[{k}].lower", blk.lower)
-            vec(f"fluid[{k}].upper", blk.upper)
-            vec(f"fluid[{k}].velocity", blk.velocity)
             if any(a >= b for a, b in zip(blk.lower, blk.upper)):
                 raise ValueError(f"fluid[{k}].lower {blk.lower} must be below fluid[{k}].upper "
                                  f"{blk.upper} on every axis")
@@ -289,7 +353,8 @@ class Case(_Strict):
                         f"{'solid' if T < mat.solidus else 'already rigid'} (solidus "
                         f"{mat.solidus:g}, liquidus {mat.liquidus:g} deg C); pour above the "
                         f"liquidus")
-        if self.mould is not None and self.material(self.mould.material, missing_ok=True) is None:
+        if self.mould is not None and self.mould.material is not None and \
+                self.material(self.mould.material, missing_ok=True) is None:
             names = sorted(set(PRESETS) | set(self.materials))
             near = difflib.get_close_matches(self.mould.material, names, n=1)
             hint = f" Did you mean '{near[0]}'?" if near else ""
@@ -437,7 +502,13 @@ def load_case(path: str | Path, overrides: list[str] | None = None) -> Case:
     except UnicodeDecodeError:
         raise CaseError(f"{p}: not a UTF-8 text file; a case is a TOML text file.") from None
     apply_overrides(data, overrides or [])
-    return case_from_dict(data, str(p))
+    case = case_from_dict(data, str(p))
+    if case.mould is not None and case.mould.stl is not None and \
+            not Path(case.mould.stl).is_absolute():
+        # STL paths are relative to the case file; stored absolute so the resolved case works
+        # from any folder
+        case.mould.stl = str((p.parent / case.mould.stl).resolve())
+    return case
 
 
 def dump_case(case: Case) -> str:

@@ -185,12 +185,13 @@ def resolve(case: Case) -> Resolved:
     v_init = max((float(np.linalg.norm(b.velocity)) for b in case.fluid if b.velocity), default=0.0)
     v_expected = max(v_expected, v_init, 1e-3)
     c = case.sph.sound_speed or 10.0 * v_expected
-    layers = case.domain.wall_layers or int(math.ceil(cell / dx - 1e-9))
+    layers = case.domain.wall_layers or default_wall_layers(case)
     xi = XI_3D if dim == 3 else float(dim + 2)
     temps = {case.block_temperature(b) for b in case.fluid}
-    if case.mould is not None:
+    thermal_mould = case.mould is not None and case.mould.material is not None
+    if thermal_mould:
         temps.add(case.mould.temperature)
-    thermal_active = case.thermal.enabled and (case.mould is not None or len(temps) > 1)
+    thermal_active = case.thermal.enabled and (thermal_mould or len(temps) > 1)
     warnings = []
     if c < 10.0 * v_expected * (1 - 1e-9):
         warnings.append(
@@ -201,6 +202,41 @@ def resolve(case: Case) -> Resolved:
                     max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
                     eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
                     thermal_active=thermal_active, warnings=warnings)
+
+
+def default_wall_layers(case: Case) -> int:
+    """Wall layers that cover the kernel support (of the largest variable h)."""
+    ratio = SUPPORT_FACTOR * case.sph.smoothing_ratio * (VARIABLE_H_CAP if case.sph.variable_h
+                                                         else 1.0)
+    return int(math.ceil(ratio - 1e-9))
+
+
+def prepare(case: Case, use_cache: bool = True, log=None):
+    """(case, sampled mould or None): with an STL mould, the mould is sampled onto the lattice
+    and the case's domain becomes the sampled lattice box, without box walls."""
+    m = case.mould
+    if m is None or m.stl is None:
+        return case, None
+    from pathlib import Path
+
+    from . import mould as mould_mod
+    dx = case.sph.spacing
+    layers = m.layers(dx, (case.domain.wall_layers if case.domain and case.domain.wall_layers
+                           else default_wall_layers(case)))
+    sampled = mould_mod.sample(m, Path.cwd(), case.dim, dx, layers, use_cache=use_cache, log=log)
+    from .case import Domain
+    dom = Domain(lower=[float(v) for v in sampled.origin],
+                 upper=[float(v) for v in sampled.upper], walls="none", wall_layers=layers)
+    derived = case.model_copy(update={"domain": dom})
+    for k, blk in enumerate(case.fluid):
+        lo, hi = np.asarray(blk.lower), np.asarray(blk.upper)
+        pts = lattice.block_lattice_indices(dom.lower, dom.upper, dx, blk.lower, blk.upper)
+        if len(pts) == 0 or not sampled.cavity[tuple(pts.T)].any():
+            raise mould_mod.MouldError(
+                f"fluid[{k}] [{lo.tolist()} .. {hi.tolist()}] holds no point of the cavity of "
+                f"{Path(m.stl).name} (sampled box {np.round(sampled.origin, 4).tolist()} .. "
+                f"{np.round(sampled.upper, 4).tolist()} m): place the block inside the casting.")
+    return derived, sampled
 
 
 def interface_constant(dim: int, dx: float, h: float) -> float:
@@ -214,13 +250,18 @@ def interface_constant(dim: int, dx: float, h: float) -> float:
     return float(2.0 * np.sum(o[:, -1] * dx ** (dim + 1) * np.abs(dwdr_numpy(r, h, dim))))
 
 
-def estimate(case: Case) -> dict:
+def estimate(case: Case, sampled=None) -> dict:
     """Particle counts and memory, computed without allocating anything."""
+    if case.domain is None:
+        case, sampled = prepare(case)
     res = resolve(case)
     lo, hi, dx = case.domain.lower, case.domain.upper, res.dx
     n_fluid = _count_fluid(case)
     n_wall = (lattice.count_box_wall_points(lo, hi, dx, res.wall_layers, case.domain.wall_faces)
               if case.domain.walls == "box" else 0)
+    if sampled is not None:
+        n_fluid = min(n_fluid, int(sampled.cavity.sum()))
+        n_wall = int(sampled.wall.sum())
     margin = res.wall_layers * dx + res.cell_size
     cells = 1
     for a, b in zip(lo, hi):
@@ -241,7 +282,9 @@ def _count_fluid(case: Case) -> int:
 class Simulation:
     """A case turned into Taichi fields; `step()`/`run()` advance it, `snapshot()` reads it."""
 
-    def __init__(self, case: Case, arch: str = "cpu"):
+    def __init__(self, case: Case, arch: str = "cpu", mould_cache: bool = True, log=None):
+        self.source_case = case
+        case, self.mould_sample = prepare(case, use_cache=mould_cache, log=log)
         self.case = case
         self.arch = arch
         self.dim = dim = case.dim
@@ -289,6 +332,8 @@ class Simulation:
         xs, vs, ts, ms = [], [], [], []
         for blk in case.fluid:
             idx = lattice.block_lattice_indices(lo, hi, dx, blk.lower, blk.upper)
+            if self.mould_sample is not None:
+                idx = idx[self.mould_sample.cavity[tuple(idx.T)]]     # the block within the cavity
             keys = [tuple(r) for r in idx]
             keep = np.array([k not in seen for k in keys], dtype=bool) if seen else \
                 np.ones(len(keys), dtype=bool)
@@ -301,10 +346,15 @@ class Simulation:
             ms.append(np.full(len(idx), mat_index[blk.resolved_material(self.case)]))
         x_f = np.concatenate(xs)
         n_cav = lattice.domain_cells(lo, hi, dx)
-        if case.domain.walls == "box":
+        if self.mould_sample is not None:
+            idx_w = np.argwhere(self.mould_sample.wall)
+            exposed_w = self.mould_sample.exposed[tuple(idx_w.T)]
+        elif case.domain.walls == "box":
             idx_w = lattice.box_wall_indices(lo, hi, dx, res.wall_layers, case.domain.wall_faces)
+            exposed_w = lattice.exterior_faces(idx_w, n_cav)
         else:
             idx_w = np.zeros((0, self.dim), dtype=int)
+            exposed_w = np.zeros(0, dtype=np.int32)
         x_w = lattice.lattice_to_points(lo, dx, idx_w)
         self.n_fluid = len(x_f)
         self.n_wall = len(x_w)
@@ -313,7 +363,8 @@ class Simulation:
             raise ResourceError("the fluid blocks hold no lattice points: enlarge them or reduce "
                                 "sph.spacing.")
         mould = case.mould
-        wall_T = mould.temperature if mould is not None else float(np.mean(np.concatenate(ts)))
+        wall_T = (mould.temperature if mould is not None and mould.material is not None
+                  else float(np.mean(np.concatenate(ts))))
         rho_init = self._hydrostatic_density(x_f, x_w, mats)
         self._init = dict(
             x=np.concatenate([x_f, x_w]).astype(np.float32),
@@ -324,7 +375,7 @@ class Simulation:
             kind=np.concatenate([np.zeros(self.n_fluid), np.ones(self.n_wall)]).astype(np.int32),
             rho=rho_init,
             exposed=np.concatenate([np.zeros(self.n_fluid, dtype=np.int32),
-                                    lattice.exterior_faces(idx_w, n_cav)]).astype(np.int32),
+                                    exposed_w]).astype(np.int32),
         )
         # mechanical properties per material: walls take the (first) liquid's rho0 so that the
         # dynamic boundary pressure balances it (Crespo et al. 2007)
@@ -352,7 +403,7 @@ class Simulation:
         """Per material index: the H(T) law, thermal density and the freezing parameters."""
         case, res = self.case, self.res
         self.thermal_active = res.thermal_active
-        mould = case.mould
+        mould = case.mould if case.mould is not None and case.mould.material is not None else None
         self.mould_thermal = bool(self.thermal_active and mould is not None)
         laws: list[PhaseLaw] = [phase_law(m) for m in mats]
         rho_th = [m.density for m in mats]
@@ -1106,9 +1157,9 @@ class Simulation:
             pid = int(self.escaped_example[None])
             raise InstabilityError(
                 f"{esc} fluid particle(s) left the domain {where} (for example particle {pid}). "
-                + ("They passed through the box walls: raise sph.sound_speed (now "
-                   f"{self.sound_speed:.3g} m/s) so pressure stops them, or domain.wall_layers."
-                   if self.case.domain.walls == "box" else
+                + ("They passed through the walls: raise sph.sound_speed (now "
+                   f"{self.sound_speed:.3g} m/s) so pressure stops them, or the wall layers."
+                   if self.case.domain.walls == "box" or self.mould_sample is not None else
                    "domain.walls = 'none' leaves the box open: enlarge the domain or use walls = 'box'.")
                 + " Frames written so far are kept.")
         if dev > 0.2:
