@@ -1,4 +1,4 @@
-"""`taichi-cast` command line: run, bench.
+"""`taichi-cast` command line: run, mould, bench.
 
 Every error a user can fix is printed as one paragraph and exits with code 2, never a traceback.
 """
@@ -47,6 +47,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--end-time", type=_positive_float, default=None, help="simulated seconds")
     r.add_argument("--arch", choices=ARCHES, default="cpu")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--no-cache", action="store_true", help="sample an STL mould again even if a "
+                                                          "cached sample exists")
+
+    m = sub.add_parser("mould", help="check an STL mould and sample it into particles")
+    m.add_argument("stl", help="STL file (ASCII or binary)")
+    m.add_argument("--units", choices=("m", "mm", "in"), default="m")
+    m.add_argument("--spacing", type=_positive_float, default=None,
+                   help="particle spacing dx in m (default: about 50,000 cavity particles)")
+    m.add_argument("--role", choices=("cavity", "mould"), default="cavity",
+                   help="the STL is the casting (cavity) or the mould body")
+    m.add_argument("--wall-layers", type=_positive_int, default=3)
+    m.add_argument("--seed", default=None, help="role mould: x,y,z of a point in the cavity (m)")
+    m.add_argument("--section", default=None,
+                   help="2D: the cutting plane as AXIS=OFFSET, e.g. y=0.0 (m)")
+    m.add_argument("--repair", action="store_true", help="fill holes with trimesh")
+    m.add_argument("--preview", default=None, metavar="PNG", help="write a picture of the sample")
+    m.add_argument("--no-cache", action="store_true")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
 
     b = sub.add_parser("bench", help="particle-steps per second on a standard 3D dam break")
     b.add_argument("--particles", type=_positive_int, default=100_000, help="fluid particles")
@@ -67,7 +85,8 @@ def cmd_run(args) -> int:
 
     case = load_case(args.case, args.set)
     out = Path(args.out) if args.out else Path("renders") / case.name
-    m = run_case(case, out, arch=args.arch, end_time=args.end_time, quiet=args.quiet)
+    m = run_case(case, out, arch=args.arch, end_time=args.end_time, quiet=args.quiet,
+                 mould_cache=not args.no_cache)
     if not args.quiet:
         print(f"{case.name}: {m['steps']} steps to t = {m['simulated_time']:.4g} s, "
               f"{m['particles']['total']} particles, {m['wall_s']:.1f} s; "
@@ -80,6 +99,75 @@ def cmd_run(args) -> int:
             c = ", ".join(f"{v:.4g}" for v in sol["last_to_freeze"]["centroid_m"])
             print(f"  all melt solid at t = {sol['time_to_full_solidification_s']:.4g} s; "
                   f"last to freeze around ({c}) m")
+    return 0
+
+
+def cmd_mould(args) -> int:
+    import time
+
+    from .case import Mould, Section
+    from .mould import MouldError, load_mesh, preview, sample
+
+    t0 = time.perf_counter()
+    section = None
+    if args.section:
+        axis, _, off = args.section.partition("=")
+        try:
+            section = Section(normal=axis.strip(), offset=float(off))
+        except Exception:
+            raise TaichiCastError(f"--section '{args.section}' is not AXIS=OFFSET with AXIS x, y "
+                                  f"or z (for example --section y=0.0)") from None
+    seed = None
+    if args.seed:
+        try:
+            seed = [float(v) for v in args.seed.split(",")]
+            assert len(seed) == 3
+        except (ValueError, AssertionError):
+            raise TaichiCastError(f"--seed '{args.seed}' is not x,y,z in metres") from None
+    if args.role == "mould" and seed is None:
+        raise MouldError("--role mould needs --seed x,y,z, a point inside the cavity (m)")
+    spacing = args.spacing
+    if spacing is None:
+        mesh, _ = load_mesh(args.stl, args.units, repair=args.repair)
+        spacing = float((abs(mesh.volume) / 50_000) ** (1.0 / 3.0))
+    spec = Mould(stl=str(Path(args.stl).resolve()), units=args.units, role=args.role,
+                 seed=seed, section=section, repair=args.repair)
+    dim = 2 if section is not None else 3
+    s = sample(spec, Path.cwd(), dim, spacing, args.wall_layers, use_cache=not args.no_cache,
+               log=None if args.json else (lambda msg: print(msg, file=sys.stderr)))
+    facts = s.facts()
+    from .simulation import BYTES_PER_PARTICLE
+    n = facts["cavity_particles"] + facts["wall_particles"]
+    facts["memory_estimate_bytes"] = int(n * BYTES_PER_PARTICLE)
+    facts["seconds"] = time.perf_counter() - t0
+    facts["sampling_seconds"] = s.seconds
+    if args.preview:
+        preview(s, args.preview, title=Path(args.stl).name)
+        facts["preview"] = str(args.preview)
+    if args.json:
+        print(json.dumps(facts))
+        return 0
+    lo, hi = facts["bbox_m"]
+    print(f"{Path(args.stl).name}: {facts['faces']:,} faces, watertight {facts['watertight']}")
+    print(f"  bounding box   {[round(v, 5) for v in lo]} .. {[round(v, 5) for v in hi]} m")
+    print(f"  mesh volume    {facts['volume_m3']:.6g} m3; sampled cavity "
+          f"{facts['cavity_volume_m3']:.6g} m3 "
+          f"({facts['cavity_volume_m3'] / abs(facts['volume_m3']) - 1:+.2%})"
+          if args.role == "cavity" else
+          f"  mesh volume    {facts['volume_m3']:.6g} m3 (the mould body); sampled cavity "
+          f"{facts['cavity_volume_m3']:.6g} m3")
+    print(f"  spacing {spacing:.4g} m: {facts['cavity_particles']:,} cavity and "
+          f"{facts['wall_particles']:,} wall particles ({args.wall_layers} layers), about "
+          f"{facts['memory_estimate_bytes'] / 2**20:.0f} MiB")
+    if facts["opening_bbox_m"]:
+        a, b = facts["opening_bbox_m"]
+        print(f"  opening (inlet region) {[round(v, 5) for v in a]} .. "
+              f"{[round(v, 5) for v in b]} m")
+    for w in facts["warnings"]:
+        print(f"  warning: {w}")
+    print(f"  {facts['seconds']:.2f} s" + (" (sample from the cache)" if s.cached else ""))
+    if args.preview:
+        print(f"  preview: {args.preview}")
     return 0
 
 
@@ -104,7 +192,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     args = build_parser().parse_args(argv)
     try:
-        return {"run": cmd_run, "bench": cmd_bench}[args.command](args)
+        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould}[args.command](args)
     except TaichiCastError as err:
         print(f"taichi-cast: error: {err}", file=sys.stderr)
         return err.exit_code

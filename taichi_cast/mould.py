@@ -265,8 +265,8 @@ def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: b
     `layers` wall layers."""
     path = (case_dir / mould.stl) if not Path(mould.stl).is_absolute() else Path(mould.stl)
     if not path.is_file():
-        raise MouldError(f"mould.stl = '{mould.stl}': no such file (looked for {path}); paths are "
-                         f"relative to the case file.")
+        raise MouldError(f"mould.stl = '{mould.stl}' does not exist (looked for {path}): give "
+                         f"the path of an STL file, relative to the case file.")
     data = path.read_bytes()
     params = {"v": CACHE_VERSION, "dim": dim, "dx": dx, "units": mould.units,
               "scale": mould.scale, "rotate": list(mould.rotate), "translate": list(mould.translate),
@@ -411,3 +411,56 @@ def _load_cached(path: Path) -> SampledMould:
                             cavity=f["cavity"], wall=f["wall"], opening=f["opening"],
                             exposed=f["exposed"], report=rep, seconds=float(f["seconds"]),
                             cached=True)
+
+
+# ------------------------------------------------------------------ preview
+def preview(s: SampledMould, path, title: str = ""):
+    """A picture of the sampled lattice: sections through the cavity's centre (3D: the three
+    axis planes, plus the cavity seen from above), cavity blue, mould grey, opening red."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    label = np.zeros(s.shape, dtype=np.int8)
+    label[s.wall] = 1
+    label[s.cavity] = 2
+    label[s.opening] = 3
+    cmap = ListedColormap(["white", "0.6", "tab:blue", "tab:red"])
+    centre = np.round(np.argwhere(s.cavity).mean(axis=0)).astype(int) if s.cavity.any() else \
+        np.array(s.shape) // 2
+    lo, dx = s.origin, s.dx
+    if s.dim == 2:
+        panels = [("section", label, (0, 1))]
+    else:
+        panels = [(f"z = {(lo[2] + (centre[2] + 0.5) * dx) * 1e3:.1f} mm",
+                   label[:, :, centre[2]], (0, 1)),
+                  (f"y = {(lo[1] + (centre[1] + 0.5) * dx) * 1e3:.1f} mm",
+                   label[:, centre[1], :], (0, 2)),
+                  (f"x = {(lo[0] + (centre[0] + 0.5) * dx) * 1e3:.1f} mm",
+                   label[centre[0], :, :], (1, 2))]
+    n = len(panels) + (1 if s.dim == 3 else 0)
+    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
+    names = "xyz"
+    for ax, (name, img, (a, b)) in zip(axes[0], panels):
+        ext = [lo[a] * 1e3, (lo[a] + img.shape[0] * dx) * 1e3,
+               lo[b] * 1e3, (lo[b] + img.shape[1] * dx) * 1e3]
+        ax.imshow(img.T, origin="lower", extent=ext, cmap=cmap, vmin=0, vmax=3,
+                  interpolation="nearest")
+        ax.set(title=name, xlabel=f"{names[a]} (mm)", ylabel=f"{names[b]} (mm)")
+    if s.dim == 3:
+        ax = axes[0][-1]
+        depth = s.cavity.sum(axis=2) * dx * 1e3
+        ext = [lo[0] * 1e3, (lo[0] + s.shape[0] * dx) * 1e3, lo[1] * 1e3,
+               (lo[1] + s.shape[1] * dx) * 1e3]
+        im = ax.imshow(np.where(depth > 0, depth, np.nan).T, origin="lower", extent=ext,
+                       cmap="viridis")
+        fig.colorbar(im, ax=ax, label="cavity depth (mm)", shrink=0.8)
+        ax.set(title="cavity seen from above", xlabel="x (mm)", ylabel="y (mm)")
+    f = s.facts()
+    fig.suptitle(f"{title}  cavity {f['cavity_particles']:,} particles "
+                 f"({f['cavity_volume_m3'] * 1e6:.4g} cm³), mould {f['wall_particles']:,}, "
+                 f"dx = {s.dx * 1e3:.3g} mm   (blue cavity, grey mould, red opening)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

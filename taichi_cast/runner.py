@@ -49,12 +49,18 @@ def resolved_case(case: Case, sim) -> Case:
     r = sim.res
     sph = case.sph.model_copy(update={"sound_speed": r.sound_speed,
                                       "max_expected_speed": r.max_expected_speed})
-    dom = case.domain.model_copy(update={"wall_layers": r.wall_layers})
-    return case.model_copy(update={"sph": sph, "domain": dom, "gravity": list(r.gravity)})
+    update = {"sph": sph, "gravity": list(r.gravity)}
+    if sim.mould_sample is not None:
+        # the domain stays derived from the STL; the layers it was sampled with are recorded
+        update["mould"] = case.mould.model_copy(update={"wall_layers": r.wall_layers,
+                                                        "thickness": None})
+    else:
+        update["domain"] = case.domain.model_copy(update={"wall_layers": r.wall_layers})
+    return case.model_copy(update=update)
 
 
 def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | None = None,
-             quiet: bool = False, overwrite: bool = True) -> dict:
+             quiet: bool = False, overwrite: bool = True, mould_cache: bool = True) -> dict:
     """Simulate `case` and write frames, case.resolved.toml and run.json into `out`."""
     from .simulation import KIND_NAMES, Simulation  # imports taichi; keep the CLI's --help fast
 
@@ -69,7 +75,8 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
         old.unlink()
     end = case.end_time if end_time is None else end_time
     t_setup = time.perf_counter()
-    sim = Simulation(case, arch=arch)
+    sim = Simulation(case, arch=arch, mould_cache=mould_cache,
+                     log=None if quiet else (lambda msg: print(msg, file=sys.stderr)))
     setup_s = time.perf_counter() - t_setup
     _atomic_write_bytes(out / "case.resolved.toml",
                         dump_case(resolved_case(case, sim)).encode())
@@ -87,6 +94,9 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
         "setup_s": setup_s, "wall_s": 0.0, "command": sys.argv,
         "warnings": list(sim.res.warnings),
     }
+    if sim.mould_sample is not None:
+        manifest["mould"] = sim.mould_sample.facts()
+        manifest["warnings"] += [f"mould: {w}" for w in sim.mould_sample.report.warnings]
     for w in sim.res.warnings:
         print(f"taichi-cast: warning: {w}", file=sys.stderr)
 

@@ -224,6 +224,9 @@ def prepare(case: Case, use_cache: bool = True, log=None):
     layers = m.layers(dx, (case.domain.wall_layers if case.domain and case.domain.wall_layers
                            else default_wall_layers(case)))
     sampled = mould_mod.sample(m, Path.cwd(), case.dim, dx, layers, use_cache=use_cache, log=log)
+    if log and not sampled.cached:
+        log(f"mould: sampled {Path(m.stl).name} in {sampled.seconds:.2f} s: "
+            f"{int(sampled.cavity.sum()):,} cavity and {int(sampled.wall.sum()):,} mould points")
     from .case import Domain
     dom = Domain(lower=[float(v) for v in sampled.origin],
                  upper=[float(v) for v in sampled.upper], walls="none", wall_layers=layers)
