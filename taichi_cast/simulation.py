@@ -442,12 +442,16 @@ class Simulation:
         assigned = np.zeros(len(x_all), dtype=bool)
         for blk in self.case.fluid:
             r0 = blk.resolved_material(self.case).density
-            top = float(np.min(_box_corners(blk.lower, blk.upper) @ gdir)) if gmag > 0 else 0.0
             lo = np.asarray(blk.lower) - 1e-9
             hi = np.asarray(blk.upper) + 1e-9
             # points of this block, and the wall points that line it (within the wall thickness)
             pad = (self.res.wall_layers + 0.5) * self.res.dx
             in_block = np.all((x_all >= lo) & (x_all <= hi), axis=1)
+            # the free surface: half a spacing above the block's highest particle (the block's
+            # face for a box; the cavity's top where an STL cavity cuts the block)
+            fl = in_block & (np.arange(len(x_all)) < len(x_f))
+            top = (float(np.min(x_all[fl] @ gdir)) - 0.5 * self.res.dx
+                   if gmag > 0 and fl.any() else 0.0)
             lining = np.all((x_all >= lo - pad) & (x_all <= hi + pad), axis=1)
             lining &= (np.arange(len(x_all)) >= len(x_f)) & ((x_all @ gdir) > top)
             sel = (in_block | lining) & ~assigned
