@@ -226,6 +226,62 @@ class Thermal(_Strict):
     stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
 
 
+class Inlet(_Strict):
+    """Where melt enters: a disc (3D) / segment (2D) or a rectangle, emitting at a prescribed speed
+    (given directly, from a mass flow rate, or from a head height) and temperature."""
+    shape: Literal["disc", "rectangle"] = Field("disc", description="inlet outline")
+    centre: list[float] = Field(description="centre of the inlet plane, m")
+    normal: list[float] = Field(description="direction the melt flows in (normalised here)")
+    radius: Optional[float] = Field(None, gt=0, description="disc radius (2D: half width), m")
+    size: Optional[list[float]] = Field(None, description="rectangle sides, m ([width] in 2D)")
+    material: str = Field(description="the melt: a preset or a [materials] entry")
+    temperature: float = Field(description="pour temperature, deg C")
+    velocity: Optional[float] = Field(None, gt=0, description="speed through the inlet, m/s")
+    mass_flow_rate: Optional[float] = Field(
+        None, gt=0, description="kg/s (kg/s per metre of depth in 2D); sets the speed")
+    head: Optional[float] = Field(
+        None, gt=0, description="pouring head height, m: speed sqrt(2 g head) (free fall)")
+    start: float = Field(0.0, ge=0, description="time the pour starts, s")
+    stop: Literal["filled", "time", "mass"] = Field(
+        "filled", description="stop pouring when the cavity is full, at stop_time, or after "
+                              "stop_mass")
+    stop_time: Optional[float] = Field(
+        None, gt=0, description="s after start, for stop = 'time': melt stops crossing the "
+                                "inlet then")
+    stop_mass: Optional[float] = Field(None, gt=0, description="kg (kg/m in 2D), stop = 'mass'")
+
+    @field_validator("temperature")
+    @classmethod
+    def _temperature(cls, v):
+        return _above_absolute_zero(v)
+
+    @model_validator(mode="after")
+    def _complete(self) -> "Inlet":
+        given = [k for k in ("velocity", "mass_flow_rate", "head") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of inlet.velocity (m/s), inlet.mass_flow_rate "
+                             f"(kg/s) or inlet.head (m); got {given or 'none'}")
+        if self.shape == "disc" and self.radius is None:
+            raise ValueError("inlet.shape = 'disc' needs inlet.radius (m)")
+        if self.shape == "rectangle" and self.size is None:
+            raise ValueError("inlet.shape = 'rectangle' needs inlet.size (m)")
+        if self.stop == "time" and self.stop_time is None:
+            raise ValueError("inlet.stop = 'time' needs inlet.stop_time (s)")
+        if self.stop == "mass" and self.stop_mass is None:
+            raise ValueError("inlet.stop = 'mass' needs inlet.stop_mass (kg)")
+        if not any(abs(v) > 0 for v in self.normal):
+            raise ValueError("inlet.normal is the zero vector: give the direction of the flow")
+        return self
+
+
+class Process(_Strict):
+    until: Literal["end_time", "filled", "solidified"] = Field(
+        "end_time", description="end the run at end_time, when the cavity is full, or when all "
+                                "melt is solid")
+    fill_threshold: float = Field(0.98, gt=0.5, le=1.0,
+                                  description="fill fraction counted as full")
+
+
 class Output(_Strict):
     fps: float = Field(50.0, gt=0, le=100000, description="snapshot frames per simulated second")
     heat_frame_interval: float = Field(
@@ -242,7 +298,9 @@ class Case(_Strict):
     domain: Optional[Domain] = Field(
         None, description="required unless [mould] has an stl (then it is the STL's box)")
     sph: SPHSettings
-    fluid: list[FluidBlock] = Field(min_length=1)
+    fluid: list[FluidBlock] = Field(default_factory=list)
+    inlet: Optional[Inlet] = Field(None, description="where melt is poured or injected")
+    process: Process = Process()
     materials: dict[str, MaterialSpec] = Field(
         default_factory=dict, description="custom materials by name, usable as fluid or mould")
     mould: Optional[Mould] = Field(None, description="thermal mould; without it walls are "
@@ -272,11 +330,18 @@ class Case(_Strict):
         if stl and self.mould.role == "mould" and self.mould.seed is None:
             raise ValueError("mould.role = 'mould' needs mould.seed, a point inside the cavity "
                              "(x, y, z in m)")
+        if not self.fluid and self.inlet is None:
+            raise ValueError("the case has no melt: add a [[fluid]] block or an [inlet]")
         for k, blk in enumerate(self.fluid):
             vec(f"fluid[{k}].lower", blk.lower)
             vec(f"fluid[{k}].upper", blk.upper)
             vec(f"fluid[{k}].velocity", blk.velocity)
         vec("gravity", self.gravity)
+        if self.inlet is not None:
+            vec("inlet.centre", self.inlet.centre)
+            vec("inlet.normal", self.inlet.normal)
+            if self.inlet.shape == "rectangle":
+                vec("inlet.size", self.inlet.size, d - 1)
         if self.domain is None:
             if not stl:
                 raise ValueError("missing key 'domain': add a [domain] table (lower, upper), or "
@@ -325,34 +390,42 @@ class Case(_Strict):
             raise ValueError("; ".join(problems))
         melts = sorted(set(FLUID_PRESETS) | {n for n, s in self.materials.items()
                                              if self.material(n).is_melt})
-        for k, blk in enumerate(self.fluid):
-            mat = self.material(blk.material, missing_ok=True)
-            if mat is None or not mat.is_melt:
-                near = difflib.get_close_matches(blk.material, melts, n=1)
+
+        def check_melt(where: str, name: str, T, mat=None):
+            """The melt named at `where` exists, is liquid, and is liquid at T."""
+            found = self.material(name, missing_ok=True)
+            if found is None or not found.is_melt:
+                near = difflib.get_close_matches(name, melts, n=1)
                 hint = f" Did you mean '{near[0]}'?" if near else ""
-                what = "is not a liquid (no viscosity)" if mat is not None else "is unknown"
-                raise ValueError(f"fluid[{k}].material = '{blk.material}' {what}; melts are "
+                what = "is not a liquid (no viscosity)" if found is not None else "is unknown"
+                raise ValueError(f"{where}.material = '{name}' {what}; melts are "
                                  f"{', '.join(melts)} or a [materials] entry with a viscosity."
                                  f"{hint}")
-            mat = blk.resolved_material(self)
-            if mat.solidifies:
-                law = phase_law(mat)
-                T = blk.temperature
-                if T is None:
-                    if 20.0 <= mat.liquidus:
-                        raise ValueError(
-                            f"fluid[{k}].temperature is missing: give the pour temperature of "
-                            f"{mat.name} in deg C (its liquidus is {mat.liquidus:g} deg C; "
-                            f"foundries pour some 50-150 deg C above it)")
-                    continue
-                H = float(enthalpy(law, T))
-                fs = 1.0 - min(max((H - law.H_s) / max(law.H_l - law.H_s, 1e-300), 0.0), 1.0)
-                if T < mat.solidus or fs >= mat.critical_solid_fraction:
+            mat = mat or found
+            if not mat.solidifies:
+                return
+            if T is None:
+                if 20.0 <= mat.liquidus:
                     raise ValueError(
-                        f"fluid[{k}].temperature = {T:g} deg C: {mat.name} would start "
-                        f"{'solid' if T < mat.solidus else 'already rigid'} (solidus "
-                        f"{mat.solidus:g}, liquidus {mat.liquidus:g} deg C); pour above the "
-                        f"liquidus")
+                        f"{where}.temperature is missing: give the pour temperature of "
+                        f"{mat.name} in deg C (its liquidus is {mat.liquidus:g} deg C; "
+                        f"foundries pour some 50-150 deg C above it)")
+                return
+            law = phase_law(mat)
+            H = float(enthalpy(law, T))
+            fs = 1.0 - min(max((H - law.H_s) / max(law.H_l - law.H_s, 1e-300), 0.0), 1.0)
+            if T < mat.solidus or fs >= mat.critical_solid_fraction:
+                raise ValueError(
+                    f"{where}.temperature = {T:g} deg C: {mat.name} would start "
+                    f"{'solid' if T < mat.solidus else 'already rigid'} (solidus "
+                    f"{mat.solidus:g}, liquidus {mat.liquidus:g} deg C); pour above the "
+                    f"liquidus")
+
+        for k, blk in enumerate(self.fluid):
+            check_melt(f"fluid[{k}]", blk.material, blk.temperature)
+            check_melt(f"fluid[{k}]", blk.material, blk.temperature, blk.resolved_material(self))
+        if self.inlet is not None:
+            check_melt("inlet", self.inlet.material, self.inlet.temperature)
         if self.mould is not None and self.mould.material is not None and \
                 self.material(self.mould.material, missing_ok=True) is None:
             names = sorted(set(PRESETS) | set(self.materials))
@@ -385,6 +458,8 @@ class Case(_Strict):
         seen: dict[Material, None] = {}
         for blk in self.fluid:
             seen.setdefault(blk.resolved_material(self), None)
+        if self.inlet is not None:
+            seen.setdefault(self.material(self.inlet.material), None)
         return list(seen)
 
     def block_temperature(self, blk: "FluidBlock") -> float:

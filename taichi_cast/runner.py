@@ -4,6 +4,8 @@ Layout of an output folder (a contract other scripts rely on):
     DIR/frames/frame_00000.npz ...  t, x, v, rho, p, T, H, fs, kind, material, mass, t_frozen,
                                     t_solid, cooling_rate, thermal_gradient, niyama
                                     (see Simulation.snapshot)
+    DIR/fill_map.npz                the cavity lattice (origin, dx, cavity mask) and the time each
+                                    cavity cell first held melt (arrival, -1 never)
     DIR/case.resolved.toml          the case with every default and derived value filled in
     DIR/run.json                    versions, arch, particle counts, steps, timings, status, the
                                     stages (flow / heat-only) and the solidification summary
@@ -136,7 +138,12 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
             "compile_s": sim.compile_s, "health": sim.health(),
             "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.fluid_mass(),
             "stages": sim.stage_stats(), "solidification": sim.solidification_summary(),
+            "fill": sim.fill_summary(),
         })
+        fm = sim.fill_map()
+        tmp = out / "fill_map.tmp.npz"
+        np.savez_compressed(tmp, **fm)
+        os.replace(tmp, out / "fill_map.npz")
         if sim.finished and manifest["status"] == "completed":
             manifest["status"] = "completed (all melt solid)"
         if sim.steps:

@@ -109,15 +109,18 @@ import taichi as ti
 from . import particles as lattice
 from . import runtime
 from .case import Case
-from .errors import InstabilityError, ResourceError
+from .errors import CaseError, InstabilityError, ResourceError
 from .materials import PhaseLaw, enthalpy, phase_law
+from .inflow import buffer_points, plan_inlet
 from .neighbours import NeighbourGrid
 from .sph_kernel import SUPPORT_FACTOR, dwdr_cubic, dwdr_numpy, w_cubic
 
 FLUID = 0
 WALL = 1
 FROZEN = 2             # melt that solidified in place: fixed, conducting, a wall for the liquid
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen"}
+INLET = 3              # melt in the inlet buffer: moves at the prescribed speed, pushes the liquid
+POOL = 4               # not yet emitted (never inside the active range [0, n_active))
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool"}
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
 KD_EXPONENT = 2.5 * KD_PACKING
 HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
@@ -174,16 +177,20 @@ def resolve(case: Case) -> Resolved:
     g = case.gravity_vector()
     gmag = float(np.linalg.norm(g))
     # the deepest liquid measured along gravity, from the domain's lowest point in that direction
+    v_in = inlet_speed(case)
     if gmag > 0:
         gdir = np.asarray(g) / gmag
         bottom = float(np.max(_box_corners(case.domain.lower, case.domain.upper) @ gdir))
-        top = min(float(np.min(_box_corners(blk.lower, blk.upper) @ gdir)) for blk in case.fluid)
-        height = max(bottom - top, 0.0)
+        tops = [float(np.min(_box_corners(blk.lower, blk.upper) @ gdir)) for blk in case.fluid]
+        if case.inlet is not None:
+            tops.append(float(np.asarray(case.inlet.centre) @ gdir))
+        height = max(bottom - min(tops), 0.0)
     else:
         height = 0.0
-    v_expected = case.sph.max_expected_speed or math.sqrt(2.0 * gmag * height)
+    # the fastest the melt gets: falling from its highest point, plus the inlet speed
+    v_expected = case.sph.max_expected_speed or math.sqrt(v_in ** 2 + 2.0 * gmag * height)
     v_init = max((float(np.linalg.norm(b.velocity)) for b in case.fluid if b.velocity), default=0.0)
-    v_expected = max(v_expected, v_init, 1e-3)
+    v_expected = max(v_expected, v_init, v_in, 1e-3)
     c = case.sph.sound_speed or 10.0 * v_expected
     layers = case.domain.wall_layers or default_wall_layers(case)
     xi = XI_3D if dim == 3 else float(dim + 2)
@@ -202,6 +209,27 @@ def resolve(case: Case) -> Resolved:
                     max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
                     eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
                     thermal_active=thermal_active, warnings=warnings)
+
+
+def inlet_speed(case: Case) -> float:
+    """Speed through the inlet, m/s (0 without an inlet); a mass flow rate is turned into a speed
+    with the inlet's lattice area in `Inlet` (this is the nominal value for the time step)."""
+    inl = case.inlet
+    if inl is None:
+        return 0.0
+    if inl.velocity is not None:
+        return float(inl.velocity)
+    if inl.head is not None:
+        return math.sqrt(2.0 * float(np.linalg.norm(case.gravity_vector())) * inl.head)
+    rho0 = case.material(inl.material).density
+    return float(inl.mass_flow_rate / (rho0 * inlet_area(case)))
+
+
+def inlet_area(case: Case) -> float:
+    inl = case.inlet
+    if case.dim == 2:
+        return 2.0 * inl.radius if inl.shape == "disc" else float(inl.size[0])
+    return math.pi * inl.radius ** 2 if inl.shape == "disc" else float(np.prod(inl.size))
 
 
 def default_wall_layers(case: Case) -> int:
@@ -265,6 +293,13 @@ def estimate(case: Case, sampled=None) -> dict:
     if sampled is not None:
         n_fluid = min(n_fluid, int(sampled.cavity.sum()))
         n_wall = int(sampled.wall.sum())
+    if case.inlet is not None:
+        cavity = (int(sampled.cavity.sum()) if sampled is not None
+                  else int(np.prod(lattice.domain_cells(lo, hi, dx))))
+        plan = plan_inlet(case, dx, case.material(case.inlet.material).density, lo,
+                          res.wall_layers, max(cavity - n_fluid, 0),
+                          float(np.linalg.norm(res.gravity)))
+        n_fluid += plan.pool
     margin = res.wall_layers * dx + res.cell_size
     cells = 1
     for a, b in zip(lo, hi):
@@ -347,7 +382,11 @@ class Simulation:
             vs.append(np.tile(np.asarray(vel, float), (len(idx), 1)))
             ts.append(np.full(len(idx), case.block_temperature(blk)))
             ms.append(np.full(len(idx), mat_index[blk.resolved_material(self.case)]))
-        x_f = np.concatenate(xs)
+        d = self.dim
+        x_f = np.concatenate(xs) if xs else np.zeros((0, d))
+        v_f = np.concatenate(vs) if vs else np.zeros((0, d))
+        t_f = np.concatenate(ts) if ts else np.zeros(0)
+        m_f = np.concatenate(ms) if ms else np.zeros(0, dtype=int)
         n_cav = lattice.domain_cells(lo, hi, dx)
         if self.mould_sample is not None:
             idx_w = np.argwhere(self.mould_sample.wall)
@@ -356,29 +395,48 @@ class Simulation:
             idx_w = lattice.box_wall_indices(lo, hi, dx, res.wall_layers, case.domain.wall_faces)
             exposed_w = lattice.exterior_faces(idx_w, n_cav)
         else:
-            idx_w = np.zeros((0, self.dim), dtype=int)
+            idx_w = np.zeros((0, d), dtype=int)
             exposed_w = np.zeros(0, dtype=np.int32)
         x_w = lattice.lattice_to_points(lo, dx, idx_w)
         self.n_fluid = len(x_f)
         self.n_wall = len(x_w)
-        self.n = self.n_fluid + self.n_wall
-        if self.n_fluid == 0:
+        # the cavity on the lattice: the sampled STL cavity, or the whole domain box
+        self.cavity_mask = (self.mould_sample.cavity if self.mould_sample is not None
+                            else np.ones(tuple(n_cav), dtype=bool))
+        self.inlet = None
+        n_pool = 0
+        if case.inlet is not None:
+            inl_mat = case.material(case.inlet.material)
+            g = float(np.linalg.norm(res.gravity))
+            self.inlet = plan_inlet(case, dx, inl_mat.density, lo, res.wall_layers,
+                                    int(self.cavity_mask.sum()) - self.n_fluid, g)
+            self.inlet_material = mat_index[inl_mat]
+            self._check_inlet_position(lo, dx, idx_w)
+            n_pool = self.inlet.pool
+        self.n_pool = n_pool
+        self.n = self.n_fluid + self.n_wall + n_pool
+        self.n_active = self.n_fluid + self.n_wall
+        if self.n_fluid == 0 and self.inlet is None:
             raise ResourceError("the fluid blocks hold no lattice points: enlarge them or reduce "
                                 "sph.spacing.")
         mould = case.mould
+        T_in = case.inlet.temperature if case.inlet is not None else None
         wall_T = (mould.temperature if mould is not None and mould.material is not None
-                  else float(np.mean(np.concatenate(ts))))
+                  else float(np.mean(t_f)) if len(t_f) else T_in)
         rho_init = self._hydrostatic_density(x_f, x_w, mats)
+        pool = np.zeros(n_pool)
         self._init = dict(
-            x=np.concatenate([x_f, x_w]).astype(np.float32),
-            v=np.concatenate([np.concatenate(vs), np.zeros_like(x_w)]).astype(np.float32),
-            T=np.concatenate([np.concatenate(ts), np.full(self.n_wall, wall_T)]).astype(np.float32),
-            material=np.concatenate([np.concatenate(ms),
-                                     np.full(self.n_wall, len(mats))]).astype(np.int32),
-            kind=np.concatenate([np.zeros(self.n_fluid), np.ones(self.n_wall)]).astype(np.int32),
-            rho=rho_init,
-            exposed=np.concatenate([np.zeros(self.n_fluid, dtype=np.int32),
-                                    exposed_w]).astype(np.int32),
+            x=np.concatenate([x_f, x_w, np.zeros((n_pool, d)) + np.asarray(lo)]).astype(np.float32),
+            v=np.concatenate([v_f, np.zeros_like(x_w), np.zeros((n_pool, d))]).astype(np.float32),
+            T=np.concatenate([t_f, np.full(self.n_wall, wall_T),
+                              pool + (T_in or 0.0)]).astype(np.float32),
+            material=np.concatenate([m_f, np.full(self.n_wall, len(mats)),
+                                     pool + (self.inlet_material if n_pool else 0)]).astype(np.int32),
+            kind=np.concatenate([np.zeros(self.n_fluid), np.ones(self.n_wall),
+                                 pool + POOL]).astype(np.int32),
+            rho=np.concatenate([rho_init, pool + (inl_mat.density if n_pool else 0.0)]),
+            exposed=np.concatenate([np.zeros(self.n_fluid, dtype=np.int32), exposed_w,
+                                    np.zeros(n_pool, dtype=np.int32)]).astype(np.int32),
         )
         # mechanical properties per material: walls take the (first) liquid's rho0 so that the
         # dynamic boundary pressure balances it (Crespo et al. 2007)
@@ -430,6 +488,53 @@ class Simulation:
         self.dt_heat = (case.thermal.diffusion_number * min(limits)
                         if (self.thermal_active and limits) else 1e30)
         self.interface_C = interface_constant(self.dim, res.dx, res.h0)
+
+    def _check_inlet_position(self, lo, dx, idx_w):
+        """The inlet's buffer must not overlap walls, and (STL moulds) it must pour into the
+        cavity's opening rather than onto the mould."""
+        plan = self.inlet
+        pts = buffer_points(plan, dx)
+        shape = np.asarray(self.cavity_mask.shape)
+        idx = np.floor((pts - np.asarray(lo)) / dx).astype(int)
+        wall_cells = {tuple(r) for r in idx_w}
+        hits = np.array([tuple(r) in wall_cells for r in idx], dtype=bool)
+        if self.mould_sample is None:
+            # box walls lie outside the domain: a buffer reaching out of it overlaps them
+            hits |= ~np.all((idx >= 0) & (idx < shape), axis=1) & (self.case.domain.walls == "box")
+        where = f"inlet at {np.round(plan.centre, 4).tolist()} m, normal {np.round(plan.normal, 3).tolist()}"
+        opening = ""
+        if self.mould_sample is not None and self.mould_sample.opening.any():
+            op = self.mould_sample.points(self.mould_sample.opening)
+            opening = (f"; the cavity's opening spans {np.round(op.min(axis=0), 4).tolist()} .. "
+                       f"{np.round(op.max(axis=0), 4).tolist()} m: put the inlet just above it")
+        if hits.any():
+            raise CaseError(f"the {where} overlaps the walls: {int(hits.sum())} of its "
+                            f"{len(pts)} buffer particles (the {plan.layers} layers behind the "
+                            f"inlet plane) fall on wall particles{opening}.")
+        if self.mould_sample is None:
+            return
+        # march each inlet point along the normal: the first solid it meets must be cavity
+        cav = self.cavity_mask
+        wall = self.mould_sample.wall
+        lost = 0
+        steps = int(np.ceil(np.linalg.norm(shape) * 2))
+        for p0 in plan.centre + plan.offsets:
+            met = None
+            for k in range(steps):
+                q = np.floor((p0 + (k + 0.5) * 0.5 * dx * plan.normal - np.asarray(lo)) / dx)
+                q = q.astype(int)
+                if np.any(q < 0) or np.any(q >= shape):
+                    break
+                if cav[tuple(q)]:
+                    met = "cavity"
+                    break
+                if wall[tuple(q)]:
+                    met = "wall"
+                    break
+            lost += met != "cavity"
+        if lost > 0.1 * plan.points:
+            raise CaseError(f"the {where} is not over the cavity's opening: {lost} of its "
+                            f"{plan.points} points pour onto the mould or past it{opening}.")
 
     def _hydrostatic_density(self, x_f, x_w, mats):
         """Initial densities in hydrostatic equilibrium under each block's own free surface."""
@@ -513,6 +618,14 @@ class Simulation:
         self.frozen_count = ti.field(ti.i32, shape=())
         self.momentum_frozen = ti.Vector.field(dim, ti.f64, shape=())
         self.e_exterior = ti.field(ti.f64, shape=())     # heat gained through the outer surface
+        # inflow: the inlet's in-plane offsets and its current speed
+        n_pts = self.inlet.points if self.inlet is not None else 1
+        self.inlet_offsets = ti.Vector.field(dim, ti.f32, shape=n_pts)
+        self.inlet_speed = ti.field(ti.f32, shape=())
+        # fill tracking on the cavity lattice: when each cavity cell first held melt (-1: never)
+        self.cavity_field = ti.field(ti.i8, shape=self.cavity_mask.shape)
+        self.arrival = ti.field(ti.f32, shape=self.cavity_mask.shape)
+        self.fill_count = ti.field(ti.i32, shape=())
 
         self.t_field = ti.field(ti.f64, shape=())
         self.dt_field = ti.field(ti.f64, shape=())
@@ -554,6 +667,12 @@ class Simulation:
         self.density_mode = {"continuity": 0, "summation": 1, "shepard": 2}[self.case.sph.density]
         self.variable_h = bool(self.case.sph.variable_h)
         self.extrapolated_walls = self.case.sph.boundary == "extrapolated"
+        self.has_inlet = self.inlet is not None
+        self.inlet_material_index = int(self.inlet_material) if self.inlet is not None else 0
+        inl = self.inlet
+        self.inlet_centre = ti.Vector(list(inl.centre) if inl else [0.0] * dim, dt=ti.f32)
+        self.inlet_normal = ti.Vector(list(inl.normal) if inl else [0.0] * dim, dt=ti.f32)
+        self.lattice_origin = ti.Vector(list(self.case.domain.lower), dt=ti.f32)
 
     def _upload(self):
         init = self._init
@@ -592,10 +711,29 @@ class Simulation:
         self.state.H.from_numpy(H)
         self.record.t_frozen.fill(-1.0)
         self.record.t_solid.fill(-1.0)
+        if self.inlet is not None:
+            self.inlet_offsets.from_numpy(self.inlet.offsets.astype(np.float32))
+            self.inlet_speed[None] = 0.0
+            law = self.laws[self.inlet_material]
+            self.inlet_H = float(enthalpy(law, self.case.inlet.temperature))
+        self.cavity_field.from_numpy(self.cavity_mask.astype(np.int8))
+        self.arrival.fill(-1.0)
+        # pouring state (host side): the depth of the last buffer layer behind the inlet plane
+        self.pouring = False
+        self.pour_done = False
+        self.emitted = 0
+        self.last_layer_depth = 0.0
+        self.e_inflow = 0.0
+        self.fill_history = []
+        self.fill_fraction = 0.0
+        self.fill_time = None
+        self.pool_exhausted_at = None
+        self._buffer_clear_time = 0.0
+        self.pour_stopped_at = None
         self.t_field[None] = 0.0
         self.t_heat[None] = 0.0
         self._reset_health()
-        self._update_phase(n)
+        self._update_phase(self.n_active)
         self.initial_mass = float(mass[: self.n_fluid].astype(np.float64).sum())
         self.initial_enthalpy = self.total_enthalpy()
         del self._init
@@ -779,7 +917,8 @@ class Simulation:
     @ti.kernel
     def _integrate(self, n: ti.i32, t_target: ti.f64, euler: ti.i32):
         h0 = self.h0
-        dt = ti.cast(self.dt_cfl_c / (self.sound_speed + self.v_max[None]), ti.f64)  # CFL
+        v_top = ti.max(self.v_max[None], self.inlet_speed[None])
+        dt = ti.cast(self.dt_cfl_c / (self.sound_speed + v_top), ti.f64)           # CFL
         if self.a_max[None] > 0.0:
             dt = ti.min(dt, 0.25 * ti.sqrt(h0 / self.a_max[None]))                # force limit
         dt = ti.min(dt, self.dt_visc)                                            # viscous limit
@@ -812,6 +951,18 @@ class Simulation:
             self.state.rho_prev[i] = rho
             self.state.rho[i] = rho_new
             self.state.drho_diss_prev[i] = drho_diss
+            if ti.static(self.has_inlet):
+                if kind == INLET:
+                    # the buffer moves at the prescribed speed; past the plane it is liquid
+                    v_in = self.inlet_speed[None] * self.inlet_normal
+                    x = self.state.x[i] + dtf * v_in
+                    self.state.x[i] = x
+                    self.state.v[i] = v_in
+                    self.state.v_prev[i] = v_in
+                    if (x - self.inlet_centre).dot(self.inlet_normal) >= 0.0:
+                        self.props.kind[i] = FLUID
+                        self.state.rho_prev[i] = self.state.rho[i]
+                        self.state.a_diss_prev[i] = ti.Vector.zero(ti.f32, self.dim)
             if kind == FLUID:
                 v = self.state.v[i]
                 a_diss = self.work.a_diss[i]
@@ -1011,6 +1162,46 @@ class Simulation:
                 self.state.v_prev[i] = ti.Vector.zero(ti.f32, self.dim)
         return ke
 
+    # ------------------------------------------------------------ inflow and fill
+    @ti.kernel
+    def _emit(self, first: ti.i32, depth: ti.f32, H_in: ti.f64):
+        """One layer of the inlet buffer from the pool, `depth` behind the inlet plane."""
+        m = self.inlet_material_index
+        for q in range(self.inlet_offsets.shape[0]):
+            i = first + q
+            x = self.inlet_centre + self.inlet_offsets[q] + depth * self.inlet_normal
+            v = self.inlet_speed[None] * self.inlet_normal
+            self.props.kind[i] = INLET
+            self.state.x[i] = x
+            self.state.v[i] = v
+            self.state.v_prev[i] = v
+            self.state.rho[i] = self.rho0[m]
+            self.state.rho_prev[i] = self.rho0[m]
+            self.state.a_diss_prev[i] = ti.Vector.zero(ti.f32, self.dim)
+            self.state.drho_diss_prev[i] = 0.0
+            self._set_phase(i, m, H_in)
+            self.record.t_frozen[i] = -1.0
+            self.record.t_solid[i] = -1.0
+
+    @ti.kernel
+    def _track_fill(self, n: ti.i32, t: ti.f32):
+        """Melt particles inside the cavity (the fill fraction), and the first time each cavity
+        cell held melt."""
+        self.fill_count[None] = 0
+        for i in range(n):
+            kind = self.props.kind[i]
+            if kind == FLUID or kind == FROZEN:
+                c = ti.cast(ti.floor((self.state.x[i] - self.lattice_origin) / self.dx), ti.i32)
+                inside = 1
+                for d in ti.static(range(self.dim)):
+                    if c[d] < 0 or c[d] >= self.cavity_field.shape[d]:
+                        inside = 0
+                if inside:
+                    if self.cavity_field[c] != 0:
+                        ti.atomic_add(self.fill_count[None], 1)
+                        if self.arrival[c] < 0.0:
+                            self.arrival[c] = t
+
     @ti.kernel
     def _reset_health(self):
         self.nan_count[None] = 0
@@ -1023,7 +1214,8 @@ class Simulation:
     def step(self, t_target: float | None = None):
         """Advance one time step (never past t_target): a flow step, or in the heat-only stage a
         conduction step."""
-        n = self.n
+        n = self.n_active
+        t_before = self.t
         target = 1e30 if t_target is None else t_target
         if self.stage == "heat":
             self._heat_time(target)
@@ -1048,18 +1240,82 @@ class Simulation:
             self.flow_steps += 1
         self.steps += 1
         self.t = self.t_field[None]
+        if self.inlet is not None and self.stage == "flow":
+            self._pour(self.t - t_before)
+
+    def _pour(self, dt: float):
+        """Inlet bookkeeping after a flow step: start, new buffer layers, stop (inflow.py)."""
+        plan = self.inlet
+        dx = self.res.dx
+        if self.pour_done:
+            # the buffer still behind the plane flows in at the same speed, then the inlet closes
+            self.inlet_speed[None] = plan.speed if self.t < self._buffer_clear_time else 0.0
+            return
+        if not self.pouring:
+            if self.t + 1e-12 < plan.start:
+                return
+            self.pouring = True
+            self.inlet_speed[None] = plan.speed
+            for layer in range(plan.layers):
+                if not self._emit_layer(-(layer + 0.5) * dx):
+                    break
+            return
+        self.last_layer_depth += plan.speed * dt
+        while self.last_layer_depth >= -(plan.layers - 1.5) * dx:
+            if self._stop_due() or not self._emit_layer(self.last_layer_depth - dx):
+                self.pour_done = True
+                self.pour_stopped_at = self.t
+                self._buffer_clear_time = self.t + (0.5 * dx - self.last_layer_depth) / plan.speed
+                break
+
+    def _emit_layer(self, depth: float) -> bool:
+        plan = self.inlet
+        if self.emitted + plan.points > plan.pool:
+            if self.pool_exhausted_at is None:
+                self.pool_exhausted_at = self.t
+            return False
+        self._emit(self.n_active, depth, self.inlet_H)
+        self.n_active += plan.points
+        self.emitted += plan.points
+        self.last_layer_depth = depth
+        self.e_inflow += plan.points * plan.particle_mass * self.inlet_H
+        return True
+
+    def _stop_due(self) -> bool:
+        plan = self.inlet
+        if plan.stop == "time":
+            # stop_time is when melt stops crossing the plane: the buffer behind it drains
+            # (layers - 1) spacings after the last layer enters
+            drain = (plan.layers - 1) * self.res.dx / plan.speed
+            stop = self.t >= plan.start + plan.stop_time - drain
+        elif plan.stop == "mass":
+            stop = (self.emitted + plan.points) * plan.particle_mass > plan.stop_mass * (1 + 1e-9)
+        else:
+            stop = self.fill_fraction >= self.case.process.fill_threshold
+        return stop
+
+    def update_fill(self):
+        """Fill fraction now (melt particles in cavity cells / cavity cells) and arrival times."""
+        self._track_fill(self.n_active, self.t)
+        cells = max(int(self.cavity_mask.sum()), 1)
+        self.fill_fraction = int(self.fill_count[None]) / cells
+        if self.fill_time is None and self.fill_fraction >= self.case.process.fill_threshold:
+            self.fill_time = self.t
+        return self.fill_fraction
 
     def enter_heat_only(self, reason: str):
         """Stop the flow and continue with conduction only (see the module docstring)."""
         if self.stage == "heat":
             return
+        n = self.n_active
         if self.thermal_active:
-            self._conduct(self.n)     # bring H up to the switch time
-        self.kinetic_energy_discarded = float(self._zero_velocities(self.n))
-        self.grid.build(self.n)
-        self._reorder(self.n)
-        self.grid.reset_identity(self.n)
-        self.grid.build(self.n)
+            self._conduct(n)          # bring H up to the switch time
+        self.kinetic_energy_discarded = float(self._zero_velocities(n))
+        self.pouring = False
+        self.grid.build(n)
+        self._reorder(n)
+        self.grid.reset_identity(n)
+        self.grid.build(n)
         self.stage = "heat"
         self.heat_only_since = self.t
         self.heat_only_reason = reason
@@ -1077,6 +1333,9 @@ class Simulation:
         th = self.case.thermal
         if self.stage != "flow" or not self.thermal_active or th.heat_only == "never":
             return
+        if self.inlet is not None and (self.pouring_active or self.t < self._buffer_clear_time
+                                       or self.emitted == 0):
+            return                    # the melt cannot be at rest while it is still poured
         if th.max_flow_time is not None and self.t >= th.max_flow_time * (1 - 1e-12):
             self.enter_heat_only(f"thermal.max_flow_time = {th.max_flow_time} s reached")
             return
@@ -1095,7 +1354,17 @@ class Simulation:
 
     @property
     def finished(self) -> bool:
-        return self.case.thermal.stop_when_solid and self.all_solid
+        until = self.case.process.until
+        if until == "filled":
+            return self.fill_time is not None
+        solid_done = self.all_solid and not self.pouring_active
+        if until == "solidified":
+            return solid_done
+        return self.case.thermal.stop_when_solid and solid_done
+
+    @property
+    def pouring_active(self) -> bool:
+        return self.inlet is not None and not self.pour_done
 
     def advance_to(self, t_target: float, check_every: int = 25, progress=None):
         start = time.perf_counter()
@@ -1115,10 +1384,12 @@ class Simulation:
                 self._check_stage()
             if k % check_every == 0:
                 self.check_health()
+                self.update_fill()
                 self._check_stage()
                 if progress:
                     progress(self.t)
         self.check_health()
+        self.update_fill()
         self._check_stage()
         self._stage_clock_switch()
         self.wall_s += time.perf_counter() - start
@@ -1133,6 +1404,8 @@ class Simulation:
         fps = self.case.output.fps if fps is None else fps
         if self.thermal_active and self.case.thermal.heat_only == "from_start":
             self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
+        self.update_fill()
+        self.fill_history.append([self.t, self.fill_fraction])
         if on_frame:
             on_frame(self, 0)
         k = 0
@@ -1142,6 +1415,7 @@ class Simulation:
             else:
                 t_frame = self.t + self.case.output.heat_frame_interval
             self.advance_to(min(t_frame, end), progress=progress)
+            self.fill_history.append([self.t, self.fill_fraction])
             k += 1
             if progress:
                 progress(self.t)
@@ -1195,25 +1469,28 @@ class Simulation:
 
     def neighbour_counts(self) -> np.ndarray:
         """Neighbours inside the support of each particle (in current memory order)."""
-        self.grid.build(self.n)
-        out = np.zeros(self.n, dtype=np.int32)
-        self._neighbour_counts(self.n, out)
+        self.grid.build(self.n_active)
+        out = np.zeros(self.n_active, dtype=np.int32)
+        self._neighbour_counts(self.n_active, out)
         return out
 
     # ----------------------------------------------------------- snapshots
     def snapshot(self) -> dict:
         """All particles in their original order, as numpy arrays (SI units, T in deg C).
 
-        kind: 0 liquid, 1 mould/wall, 2 frozen melt. Thermal results per particle: H (J/kg),
+        Only particles in play: a pour adds its particles at the end, in the order they entered.
+        kind: 0 liquid, 1 mould/wall, 2 frozen melt, 3 melt in the inlet buffer. Thermal results
+        per particle: H (J/kg),
         fs (solid fraction), t_frozen (when it became rigid, -1 if not), t_solid (when f_s reached
         1, -1 if not), cooling_rate (K/s) and thermal_gradient (K/m) at t_solid, and niyama =
         G / sqrt(cooling rate) in (K s)^0.5 / m (NaN until solid; divide by sqrt(1000) for the
         customary (K s)^0.5 / mm).
         """
-        props = self.props.to_numpy()
-        state = self.state.to_numpy()
-        rec = self.record.to_numpy()
-        p = self.work.p.to_numpy()
+        na = self.n_active          # particles not yet emitted by the inlet are left out
+        props = {k: v[:na] for k, v in self.props.to_numpy().items()}
+        state = {k: v[:na] for k, v in self.state.to_numpy().items()}
+        rec = {k: v[:na] for k, v in self.record.to_numpy().items()}
+        p = self.work.p.to_numpy()[:na]
         order = np.argsort(props["id"], kind="stable")
         G = rec["gradient"][order]
         rate = rec["cooling_rate"][order]
@@ -1242,33 +1519,57 @@ class Simulation:
     def thermal_mass(self) -> np.ndarray:
         """Per particle (memory order) the mass that carries its enthalpy, kg (per metre in 2D):
         its own mass for melt, rho_mould dx^d for a mould particle."""
-        kind = self.props.kind.to_numpy()
-        mass = self.props.mass.to_numpy().astype(np.float64)
-        mat = self.props.material.to_numpy()
+        na = self.n_active
+        kind = self.props.kind.to_numpy()[:na]
+        mass = self.props.mass.to_numpy()[:na].astype(np.float64)
+        mat = self.props.material.to_numpy()[:na]
         return np.where(kind == WALL, self.mat_rho_th[mat] * self.res.dx ** self.dim, mass)
 
     def total_enthalpy(self) -> float:
         """sum_i m_i H_i over melt and (thermal) mould, J (J/m in 2D)."""
-        H = self.state.H.to_numpy()
+        H = self.state.H.to_numpy()[: self.n_active]
         m = self.thermal_mass()
         if not self.mould_thermal:
-            m = np.where(self.props.kind.to_numpy() == WALL, 0.0, m)
+            m = np.where(self.props.kind.to_numpy()[: self.n_active] == WALL, 0.0, m)
         return float(np.sum(m * H))
 
     def enthalpy_balance(self) -> dict:
-        """Enthalpy now against the start plus what crossed the outer surface."""
+        """Enthalpy now against the start, plus what crossed the outer surface and what the
+        inlet brought in."""
         now = self.total_enthalpy()
         ext = float(self.e_exterior[None])
-        err = now - self.initial_enthalpy - ext
-        scale = max(abs(self.initial_enthalpy), 1e-300)
+        err = now - self.initial_enthalpy - ext - self.e_inflow
+        scale = max(abs(self.initial_enthalpy) + abs(self.e_inflow), 1e-300)
         return {"initial_J": self.initial_enthalpy, "now_J": now, "through_exterior_J": ext,
-                "imbalance_J": err, "imbalance_relative": err / scale}
+                "poured_in_J": self.e_inflow, "imbalance_J": err, "imbalance_relative": err / scale}
 
     def fluid_mass(self) -> float:
-        """Mass of the melt, liquid and frozen."""
-        mass = self.props.mass.to_numpy()
-        kind = self.props.kind.to_numpy()
+        """Mass of the melt in play: liquid, frozen and in the inlet buffer."""
+        mass = self.props.mass.to_numpy()[: self.n_active]
+        kind = self.props.kind.to_numpy()[: self.n_active]
         return float(mass[kind != WALL].astype(np.float64).sum())
+
+    def fill_summary(self) -> dict:
+        """Pour and fill numbers for run.json."""
+        out = {"fill_fraction": self.fill_fraction, "fill_time_s": self.fill_time,
+               "filled": self.fill_time is not None,
+               "cavity_volume_m3": float(self.cavity_mask.sum()) * self.res.dx ** self.dim,
+               "history": self.fill_history}
+        if self.inlet is not None:
+            plan = self.inlet
+            out.update({
+                "particles_emitted": self.emitted, "pool": plan.pool,
+                "mass_poured_kg": self.emitted * plan.particle_mass,
+                "inlet_points": plan.points, "inlet_speed_m_s": plan.speed,
+                "mass_flow_rate_kg_s": plan.mass_flow_rate,
+                "pour_stopped_s": self.pour_stopped_at,
+                "pool_exhausted_s": self.pool_exhausted_at})
+        return out
+
+    def fill_map(self) -> dict:
+        """The cavity lattice and when each cell first held melt (-1: never), for fill-time maps."""
+        return {"origin": np.asarray(self.case.domain.lower), "dx": self.res.dx,
+                "cavity": self.cavity_mask, "arrival": self.arrival.to_numpy()}
 
     def solidification_summary(self, last_fraction: float = 0.02) -> dict:
         """Headline thermal results: time to full solidification and where the melt froze last
