@@ -105,7 +105,8 @@ def plan_inlet(case, dx: float, rho0: float, lattice_origin, layers: int,
     n = np.asarray(inl.normal, float)
     n /= np.linalg.norm(n)
     offsets = in_plane_offsets(inl, dim, dx, lattice_origin)
-    m = rho0 * dx ** dim
+    # the mass as the particles store it (f32), so that poured mass = emitted x m exactly
+    m = float(np.float32(rho0 * dx ** dim))
     area = len(offsets) * dx ** (dim - 1)
     if inl.velocity is not None:
         speed = float(inl.velocity)

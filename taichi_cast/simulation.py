@@ -498,9 +498,6 @@ class Simulation:
         idx = np.floor((pts - np.asarray(lo)) / dx).astype(int)
         wall_cells = {tuple(r) for r in idx_w}
         hits = np.array([tuple(r) in wall_cells for r in idx], dtype=bool)
-        if self.mould_sample is None:
-            # box walls lie outside the domain: a buffer reaching out of it overlaps them
-            hits |= ~np.all((idx >= 0) & (idx < shape), axis=1) & (self.case.domain.walls == "box")
         where = f"inlet at {np.round(plan.centre, 4).tolist()} m, normal {np.round(plan.normal, 3).tolist()}"
         opening = ""
         if self.mould_sample is not None and self.mould_sample.opening.any():

@@ -1,0 +1,136 @@
+"""Inflow: exact mass, prescribed speed and temperature, no overlaps, fill level from the rate."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from physics_cases import pour_tank
+from taichi_cast.case import case_from_dict
+from taichi_cast.errors import CaseError
+from taichi_cast.simulation import FLUID, INLET, WALL, Simulation
+
+
+@pytest.fixture(scope="module")
+def poured():
+    """0.3 s of water at 0.5 m/s through a 20 mm slot, then 0.9 s to settle; snapshots kept."""
+    sim = Simulation(pour_tank(end_time=1.2))
+    frames = []
+    sim.run(on_frame=lambda s, k: frames.append(s.snapshot()))
+    return sim, frames
+
+
+def test_inlet_mass_is_exact(poured):
+    sim, frames = poured
+    plan = sim.inlet
+    assert sim.emitted % plan.points == 0 and sim.emitted > 0
+    assert sim.fluid_mass() == pytest.approx(sim.emitted * plan.particle_mass, rel=1e-12)
+    last = frames[-1]
+    melt = last["kind"] != WALL
+    assert float(last["mass"][melt].astype(np.float64).sum()) == pytest.approx(
+        sim.emitted * plan.particle_mass, rel=1e-6)
+    assert not np.any(last["kind"] == INLET)          # the buffer drained after the stop
+    # frames only grow, by whole layers, in emission order
+    counts = [len(f["kind"]) for f in frames]
+    assert counts == sorted(counts)
+
+
+def test_delivered_rate_equals_the_asked_rate():
+    """A mass flow rate sets the speed through the inlet's lattice area; the melt that crossed
+    the plane by t = 0.2 s is m_dot t within one layer."""
+    m_dot = 5.0                                             # kg/s per metre of depth
+    sim = Simulation(pour_tank(mass_flow_rate=m_dot, stop_time=0.5, end_time=0.2))
+    plan = sim.inlet
+    assert plan.speed == pytest.approx(m_dot / (998.2 * plan.points * sim.res.dx))
+    sim.run()
+    snap = sim.snapshot()
+    crossed = snap["kind"] == FLUID
+    layer = plan.points * plan.particle_mass
+    assert abs(float(snap["mass"][crossed].sum()) - m_dot * 0.2) <= 1.01 * layer
+
+
+def test_emitted_speed_temperature_and_spacing():
+    sim = Simulation(case_from_dict({**pour_tank().model_dump(by_alias=True, mode="json",
+                                                            exclude_none=True),
+                                     "inlet": {"shape": "disc", "centre": [0.05, 0.1],
+                                               "normal": [0.0, -1.0], "radius": 0.01,
+                                               "material": "water", "temperature": 55.0,
+                                               "velocity": 0.5, "stop": "time",
+                                               "stop_time": 0.3}}))
+    for _ in range(3):
+        sim.advance_to(sim.t + 0.02)
+        snap = sim.snapshot()
+        buf = snap["kind"] == INLET
+        # the front layer crosses half a spacing before the next one enters at the back
+        assert buf.sum() in (sim.inlet.layers * sim.inlet.points,
+                             (sim.inlet.layers - 1) * sim.inlet.points)
+        np.testing.assert_allclose(snap["v"][buf], np.tile([0.0, -0.5], (buf.sum(), 1)),
+                                   atol=1e-6)
+        new = snap["kind"] != WALL
+        np.testing.assert_allclose(snap["T"][buf], 55.0, atol=1e-4)
+        # no overlaps at entry: the buffer and the first layer past the plane keep a spacing
+        # apart (further down the falling jet narrows as it speeds up, as a real one does)
+        near = new & (snap["x"][:, 1] > 0.1 - 1.5 * sim.res.dx)
+        d, _ = cKDTree(snap["x"][near]).query(snap["x"][near], k=2)
+        assert d[:, 1].min() > 0.95 * sim.res.dx
+
+
+def test_cup_fills_to_the_level_of_the_volume_rate(poured):
+    """After the pour and settling, the liquid in the tank stands at Q t / width: its SPH volume
+    (sum m / rho) and its particle count within 1 %; the geometric surface (the mean of the column
+    tops plus half a spacing) within one spacing (a poured, disordered packing sits about 3/4 dx
+    higher than a lattice)."""
+    sim, frames = poured
+    last = frames[-1]
+    melt = last["kind"] == FLUID
+    x, y = last["x"][melt, 0], last["x"][melt, 1]
+    dx, width = sim.res.dx, 0.1
+    Q = sim.inlet.speed * sim.inlet.points * dx                # m^2/s in 2D
+    predicted = Q * 0.3 / width
+    sph_level = float(np.sum(last["mass"][melt] / last["rho"][melt])) / width
+    count_level = melt.sum() * dx ** 2 / width
+    cols = np.floor(x / dx).astype(int)
+    tops = np.array([y[cols == c].max() for c in np.unique(cols)]) + 0.5 * dx
+    print(f"fill level: predicted {predicted * 1e3:.2f} mm, SPH volume {sph_level * 1e3:.2f} mm, "
+          f"particles {count_level * 1e3:.2f} mm, surface {tops.mean() * 1e3:.2f} mm")
+    assert np.all((x > 0) & (x < width) & (y > 0))           # all of it in the tank
+    assert sph_level == pytest.approx(predicted, rel=0.01)
+    assert count_level == pytest.approx(predicted, rel=0.01)
+    assert abs(tops.mean() - predicted) < dx
+    assert sim.fill_fraction == pytest.approx(predicted / 0.12, rel=0.01)
+
+
+def test_fill_until_filled_and_arrival_map():
+    """Pour into a closed tank until 70 % full (the inlet sits at 73 % of its height): the run
+    ends at the fill time, and the cells below the inlet have arrival times, earlier at the
+    bottom than higher up."""
+    case = pour_tank(stop="filled", end_time=3.0, spacing=0.004,
+                     velocity=1.0).model_copy()
+    case = case.model_validate({**case.model_dump(by_alias=True, mode="json", exclude_none=True),
+                                "domain": {"lower": [0, 0], "upper": [0.1, 0.06]},
+                                "inlet": {"shape": "disc", "centre": [0.05, 0.044],
+                                          "normal": [0.0, -1.0], "radius": 0.02,
+                                          "material": "water", "temperature": 20.0,
+                                          "velocity": 1.0, "stop": "filled"},
+                                "process": {"until": "filled", "fill_threshold": 0.7}})
+    sim = Simulation(case)
+    sim.run()
+    assert sim.fill_time is not None and sim.t == pytest.approx(sim.fill_time, abs=0.05)
+    arrival = sim.fill_map()["arrival"]
+    assert (arrival[:, :10] >= 0).mean() > 0.95
+    # away from the falling jet (the side columns) the tank fills from the bottom up
+    side = arrival[:4]
+    assert np.all(side[:, 0] >= 0) and np.all(side[:, 6] >= 0)
+    # (splash running up the wall may touch a higher cell first: first metal counts)
+    assert np.median(side[:, 0]) < np.median(side[:, 3]) < np.median(side[:, 6])
+
+
+def test_inlet_bad_positions():
+    with pytest.raises(CaseError, match="overlaps the walls"):
+        Simulation(pour_tank(centre=[0.05, 0.119], normal=[0.0, -1.0], radius=0.01,
+                             velocity=0.5, stop_time=0.1, material="water",
+                             temperature=20.0, shape="disc"))
+    with pytest.raises(CaseError, match="exactly one of inlet.velocity"):
+        pour_tank(velocity=0.5, head=0.1, stop_time=0.1)
+    with pytest.raises(CaseError, match="greater than 0"):
+        pour_tank(mass_flow_rate=-1.0, stop_time=0.1)
+    with pytest.raises(CaseError, match=r"inlet.temperature = 500.*solidus"):
+        pour_tank(material="a356", temperature=500.0, velocity=0.5, stop_time=0.1)
