@@ -125,6 +125,7 @@ KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
 KD_EXPONENT = 2.5 * KD_PACKING
 HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
 TOUCH_RADIUS = 1.5     # in dx: a melt particle this close to solid is attached to it
+OPENING_FULL = 0.6     # melt over this share of the opening's cells: the pouring cup is full
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
@@ -620,9 +621,10 @@ class Simulation:
         self.inlet_offsets = ti.Vector.field(dim, ti.f32, shape=n_pts)
         self.inlet_speed = ti.field(ti.f32, shape=())
         # fill tracking on the cavity lattice: when each cavity cell first held melt (-1: never)
-        self.cavity_field = ti.field(ti.i8, shape=self.cavity_mask.shape)
+        self.cavity_field = ti.field(ti.i8, shape=self.cavity_mask.shape)  # 1 cavity, 2 opening
         self.arrival = ti.field(ti.f32, shape=self.cavity_mask.shape)
         self.fill_count = ti.field(ti.i32, shape=())
+        self.opening_count = ti.field(ti.i32, shape=())
 
         self.t_field = ti.field(ti.f64, shape=())
         self.dt_field = ti.field(ti.f64, shape=())
@@ -713,7 +715,11 @@ class Simulation:
             self.inlet_speed[None] = 0.0
             law = self.laws[self.inlet_material]
             self.inlet_H = float(enthalpy(law, self.case.inlet.temperature))
-        self.cavity_field.from_numpy(self.cavity_mask.astype(np.int8))
+        code = self.cavity_mask.astype(np.int8)
+        if self.mould_sample is not None:
+            code[self.mould_sample.opening & self.cavity_mask] = 2
+        self.opening_cells = int(np.sum(code == 2))
+        self.cavity_field.from_numpy(code)
         self.arrival.fill(-1.0)
         # pouring state (host side): the depth of the last buffer layer behind the inlet plane
         self.pouring = False
@@ -724,6 +730,7 @@ class Simulation:
         self.fill_history = []
         self.fill_fraction = 0.0
         self.fill_time = None
+        self.fill_reason = None
         self.pool_exhausted_at = None
         self._buffer_clear_time = 0.0
         self.pour_stopped_at = None
@@ -1185,6 +1192,7 @@ class Simulation:
         """Melt particles inside the cavity (the fill fraction), and the first time each cavity
         cell held melt."""
         self.fill_count[None] = 0
+        self.opening_count[None] = 0
         for i in range(n):
             kind = self.props.kind[i]
             if kind == FLUID or kind == FROZEN:
@@ -1196,6 +1204,8 @@ class Simulation:
                 if inside:
                     if self.cavity_field[c] != 0:
                         ti.atomic_add(self.fill_count[None], 1)
+                        if self.cavity_field[c] == 2:
+                            ti.atomic_add(self.opening_count[None], 1)
                         if self.arrival[c] < 0.0:
                             self.arrival[c] = t
 
@@ -1288,7 +1298,7 @@ class Simulation:
         elif plan.stop == "mass":
             stop = (self.emitted + plan.points) * plan.particle_mass > plan.stop_mass * (1 + 1e-9)
         else:
-            stop = self.fill_fraction >= self.case.process.fill_threshold
+            stop = self.fill_time is not None
         return stop
 
     def update_fill(self):
@@ -1296,8 +1306,14 @@ class Simulation:
         self._track_fill(self.n_active, self.t)
         cells = max(int(self.cavity_mask.sum()), 1)
         self.fill_fraction = int(self.fill_count[None]) / cells
-        if self.fill_time is None and self.fill_fraction >= self.case.process.fill_threshold:
+        # full: the cavity to the threshold, or the melt standing over most of the opening (the
+        # pouring cup is full; what is still empty then is trapped, and pouring on spills)
+        cup_full = (self.opening_cells > 0 and
+                    int(self.opening_count[None]) >= OPENING_FULL * self.opening_cells)
+        if self.fill_time is None and (self.fill_fraction >= self.case.process.fill_threshold
+                                       or (cup_full and self.emitted > 0)):
             self.fill_time = self.t
+            self.fill_reason = "cup full" if cup_full else "fill threshold"
         return self.fill_fraction
 
     def enter_heat_only(self, reason: str):
@@ -1549,7 +1565,7 @@ class Simulation:
     def fill_summary(self) -> dict:
         """Pour and fill numbers for run.json."""
         out = {"fill_fraction": self.fill_fraction, "fill_time_s": self.fill_time,
-               "filled": self.fill_time is not None,
+               "filled": self.fill_time is not None, "filled_by": self.fill_reason,
                "cavity_volume_m3": float(self.cavity_mask.sum()) * self.res.dx ** self.dim,
                "history": self.fill_history}
         if self.inlet is not None:
