@@ -44,19 +44,24 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "completed"
     assert manifest["simulated_time"] == pytest.approx(0.004)
-    assert manifest["fluid_mass_final"] == manifest["fluid_mass_initial"]
+    poured = manifest["fill"].get("mass_poured_kg", 0.0)
+    assert manifest["fluid_mass_final"] == pytest.approx(manifest["fluid_mass_initial"] + poured,
+                                                         rel=1e-12, abs=1e-12)
     for key in ("versions", "arch", "particles", "steps", "wall_s", "materials"):
         assert key in manifest
     with np.load(frames[-1]) as f:
         assert float(f["t"]) == pytest.approx(0.004)
-        n = manifest["particles"]["total"]
+        # particles in play: all but the inlet's pool still to be poured
+        n = len(f["kind"])
+        assert manifest["particles"]["fluid"] + manifest["particles"]["wall"] <= n <= \
+            manifest["particles"]["total"]
         dim = f["x"].shape[1]
         for key, shape in (("x", (n, dim)), ("v", (n, dim)), ("rho", (n,)), ("p", (n,)),
                            ("T", (n,)), ("H", (n,)), ("fs", (n,)), ("kind", (n,)),
                            ("material", (n,)), ("t_frozen", (n,)), ("t_solid", (n,)),
                            ("cooling_rate", (n,)), ("thermal_gradient", (n,)), ("niyama", (n,))):
             assert f[key].shape == shape, key
-        assert set(np.unique(f["kind"])) <= {0, 1, 2}
+        assert set(np.unique(f["kind"])) <= {0, 1, 2, 3}   # liquid, wall, frozen, inlet buffer
     resolved = (out / "case.resolved.toml").read_text()
     assert "sound_speed" in resolved and "wall_layers" in resolved
 
