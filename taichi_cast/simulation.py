@@ -1324,7 +1324,11 @@ class Simulation:
         if self.thermal_active:
             self._conduct(n)          # bring H up to the switch time
         self.kinetic_energy_discarded = float(self._zero_velocities(n))
+        # the pour is over when the flow stops (a buffer still behind the plane stays melt there)
         self.pouring = False
+        if self.inlet is not None and not self.pour_done:
+            self.pour_done = True
+            self.pour_stopped_at = self.t
         self.grid.build(n)
         self._reorder(n)
         self.grid.reset_identity(n)
