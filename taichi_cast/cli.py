@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--end-time", type=_positive_float, default=None, help="simulated seconds")
     r.add_argument("--arch", choices=ARCHES, default="cpu")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quick", action="store_true",
+                   help="smoke check: twice the spacing and a short end time (0.05 s, or 2 s for "
+                        "instant-fill cases), all outputs written")
     r.add_argument("--no-cache", action="store_true", help="sample an STL mould again even if a "
                                                           "cached sample exists")
 
@@ -84,6 +87,9 @@ def cmd_run(args) -> int:
     from .runner import run_case
 
     case = load_case(args.case, args.set)
+    if args.quick:
+        from .runner import quick_case
+        case = quick_case(case)
     out = Path(args.out) if args.out else Path("renders") / case.name
     m = run_case(case, out, arch=args.arch, end_time=args.end_time, quiet=args.quiet,
                  mould_cache=not args.no_cache)

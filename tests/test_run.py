@@ -88,6 +88,21 @@ def test_casting_case_goes_heat_only_through_the_cli(tmp_path):
         assert np.all(f["v"][melt] == 0)
 
 
+def test_quick_runs_a_case_coarse_and_short_with_every_output(tmp_path):
+    out = tmp_path / "q"
+    r = _cli("run", str(MOULDS / "step_plate_pour_2d.toml"), "--quick", "--out", str(out),
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    import tomllib
+    resolved = tomllib.loads((out / "case.resolved.toml").read_text())
+    assert resolved["sph"]["spacing"] == pytest.approx(0.003)          # twice the case's
+    m = json.loads((out / "run.json").read_text())
+    assert m["status"] == "completed" and m["simulated_time"] == pytest.approx(0.05)
+    assert m["frames"] >= 3 and m["fill"]["particles_emitted"] > 0
+    assert (out / "fill_map.npz").is_file()
+    assert len(list((out / "frames").glob("frame_*.npz"))) == m["frames"]
+
+
 def test_set_override_and_resolved_case(tmp_path):
     out = tmp_path / "o"
     r = _cli("run", str(MOULDS / "hydrostatic_2d.toml"), "--out", str(out), "--end-time", "0.002",
