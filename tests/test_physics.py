@@ -116,6 +116,14 @@ def test_summation_densities_start_in_equilibrium(mode):
         assert summed[top].max() < 0.9 * rho[top].min()  # the known free-surface deficit of (18)
 
 
+def test_dynamic_boundary_hydrostatic():
+    """The older wall model (sph.boundary = "dynamic", session 1's default) still holds a tank."""
+    sim = Simulation(tank_2d(end_time=0.5, boundary="dynamic"))
+    sim.advance_to(0.5)
+    errors = hydrostatic_errors(sim, (0.05, 0.1, 0.14))
+    assert max(abs(e) for e in errors) < 0.05, errors
+
+
 def test_variable_h_hydrostatic():
     sim = Simulation(tank_2d(end_time=0.5, variable_h=True))
     sim.advance_to(0.5)
