@@ -37,6 +37,7 @@ class InletPlan:
     stop: str
     stop_time: float | None
     stop_mass: float | None
+    layer_spacing: float        # dx between buffer layers, m
 
     @property
     def points(self) -> int:
@@ -44,10 +45,8 @@ class InletPlan:
 
     @property
     def mass_flow_rate(self) -> float:
-        dx_layer = self.layer_spacing
-        return self.points * self.particle_mass * self.speed / dx_layer
-
-    layer_spacing: float = 0.0
+        """kg/s (kg/s per metre in 2D): a layer of particles per layer_spacing travelled."""
+        return self.points * self.particle_mass * self.speed / self.layer_spacing
 
 
 def _tangents(normal: np.ndarray) -> list[np.ndarray]:
@@ -123,11 +122,9 @@ def plan_inlet(case, dx: float, rho0: float, lattice_origin, layers: int,
         # enough to fill the cavity with some to spare (the liquid compresses ~1 %, splashes)
         needed = int(math.ceil(1.15 * cavity_particles)) + per_layer
     pool = needed + layers * per_layer
-    plan = InletPlan(centre=np.asarray(inl.centre, float), normal=n, offsets=offsets, speed=speed,
+    return InletPlan(centre=np.asarray(inl.centre, float), normal=n, offsets=offsets, speed=speed,
                      layers=layers, particle_mass=m, pool=pool, start=inl.start, stop=inl.stop,
-                     stop_time=inl.stop_time, stop_mass=inl.stop_mass)
-    plan.layer_spacing = dx
-    return plan
+                     stop_time=inl.stop_time, stop_mass=inl.stop_mass, layer_spacing=dx)
 
 
 def buffer_points(plan: InletPlan, dx: float) -> np.ndarray:

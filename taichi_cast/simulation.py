@@ -733,6 +733,7 @@ class Simulation:
         self.fill_reason = None
         self.pool_exhausted_at = None
         self._buffer_clear_time = 0.0
+        self._inlet_open = False
         self.pour_stopped_at = None
         self.t_field[None] = 0.0
         self.t_heat[None] = 0.0
@@ -1256,13 +1257,16 @@ class Simulation:
         dx = self.res.dx
         if self.pour_done:
             # the buffer still behind the plane flows in at the same speed, then the inlet closes
-            self.inlet_speed[None] = plan.speed if self.t < self._buffer_clear_time else 0.0
+            if self.t >= self._buffer_clear_time and self._inlet_open:
+                self.inlet_speed[None] = 0.0
+                self._inlet_open = False
             return
         if not self.pouring:
             if self.t + 1e-12 < plan.start:
                 return
             self.pouring = True
             self.inlet_speed[None] = plan.speed
+            self._inlet_open = True
             for layer in range(plan.layers):
                 if not self._emit_layer(-(layer + 0.5) * dx):
                     break
