@@ -391,7 +391,7 @@ class Case(_Strict):
         melts = sorted(set(FLUID_PRESETS) | {n for n, s in self.materials.items()
                                              if self.material(n).is_melt})
 
-        def check_melt(where: str, name: str, T, mat=None):
+        def check_melt(where: str, name: str, T, overrides=None):
             """The melt named at `where` exists, is liquid, and is liquid at T."""
             found = self.material(name, missing_ok=True)
             if found is None or not found.is_melt:
@@ -401,7 +401,7 @@ class Case(_Strict):
                 raise ValueError(f"{where}.material = '{name}' {what}; melts are "
                                  f"{', '.join(melts)} or a [materials] entry with a viscosity."
                                  f"{hint}")
-            mat = mat or found
+            mat = found.with_overrides(**(overrides or {}))
             if not mat.solidifies:
                 return
             if T is None:
@@ -422,8 +422,8 @@ class Case(_Strict):
                     f"liquidus")
 
         for k, blk in enumerate(self.fluid):
-            check_melt(f"fluid[{k}]", blk.material, blk.temperature)
-            check_melt(f"fluid[{k}]", blk.material, blk.temperature, blk.resolved_material(self))
+            check_melt(f"fluid[{k}]", blk.material, blk.temperature,
+                       {"density": blk.density, "viscosity": blk.viscosity})
         if self.inlet is not None:
             check_melt("inlet", self.inlet.material, self.inlet.temperature)
         if self.mould is not None and self.mould.material is not None and \

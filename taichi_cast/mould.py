@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CaseError
+from .particles import exposed_faces
 
 UNITS = {"m": 1.0, "mm": 1e-3, "in": 0.0254}
 AXES = "xyz"
@@ -246,19 +247,6 @@ def _distance_to(mask: np.ndarray) -> np.ndarray:
     return ndimage.distance_transform_edt(~mask)
 
 
-def _exposed_faces(wall: np.ndarray, occupied: np.ndarray) -> np.ndarray:
-    """Per lattice point, the number of its 2d lattice neighbours that are not occupied (by the
-    mould or the cavity): the wall's faces on the outer surface."""
-    pad = np.pad(occupied, 1, constant_values=False)
-    out = np.zeros(wall.shape, dtype=np.int8)
-    core = tuple(slice(1, -1) for _ in wall.shape)
-    for axis in range(wall.ndim):
-        for step in (-1, 1):
-            out += ~np.roll(pad, step, axis=axis)[core]
-    out[~wall] = 0
-    return out
-
-
 def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: bool = True,
            log=None) -> SampledMould:
     """Sample the case's STL mould (a `case.Mould` with `stl`) onto the lattice of spacing dx with
@@ -288,10 +276,12 @@ def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: b
     mesh, report = load_mesh(path, mould.units, mould.scale, mould.rotate, mould.translate,
                              mould.repair, spacing=dx)
     lo, hi = mesh.bounds
-    margin = (layers + 1) * dx if mould.role == "cavity" else dx
-    origin3 = lo - margin + LATTICE_OFFSET * dx
-    shape3 = np.ceil((hi + margin - origin3) / dx).astype(int)
-    if mould.role == "mould":
+    if mould.role == "cavity":
+        # room for the wall layers generated around the casting
+        margin = (layers + 1) * dx
+        origin3 = lo - margin + LATTICE_OFFSET * dx
+        shape3 = np.ceil((hi + margin - origin3) / dx).astype(int)
+    else:
         # the mould body's own box, so the exterior around a box-shaped flask is not empty space
         origin3 = lo + LATTICE_OFFSET * dx
         shape3 = np.maximum(np.floor((hi - origin3) / dx).astype(int), 1)
@@ -321,7 +311,7 @@ def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: b
     else:
         origin = origin3
     cavity, wall, opening = _roles(mould, solid, origin, dx, layers, path)
-    exposed = _exposed_faces(wall, wall | cavity)
+    exposed = exposed_faces(wall, wall | cavity)
     s = SampledMould(dim=dim, dx=dx, origin=origin, cavity=cavity, wall=wall, opening=opening,
                      exposed=exposed, report=report, seconds=time.perf_counter() - t0)
     if use_cache:

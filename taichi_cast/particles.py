@@ -80,25 +80,34 @@ def count_box_wall_points(lower, upper, dx: float, layers: int, faces=None) -> i
     return len(box_wall_indices(lower, upper, dx, layers, faces))
 
 
+def exposed_faces(wall: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """Per lattice point of a dense grid, how many of its 2d lattice neighbours are not occupied
+    (neither mould nor cavity; outside the grid counts as unoccupied), for the points of `wall`:
+    those faces (dx^(d-1) each) are the mould's outer surface, where the exterior boundary
+    condition acts."""
+    pad = np.pad(occupied, 1, constant_values=False)
+    out = np.zeros(wall.shape, dtype=np.int8)
+    core = tuple(slice(1, -1) for _ in wall.shape)
+    for axis in range(wall.ndim):
+        for step in (-1, 1):
+            out += ~np.roll(pad, step, axis=axis)[core]
+    out[~wall] = 0
+    return out
+
+
 def exterior_faces(wall_idx: np.ndarray, cavity_shape) -> np.ndarray:
-    """Per wall point, how many of its 2d lattice neighbours are outside the mould: neither a
-    wall point nor inside the cavity box [0, cavity_shape). Those faces (dx^(d-1) each) are the
-    mould's outer surface, where the exterior boundary condition acts."""
+    """exposed_faces for box walls given as lattice indices around the cavity box
+    [0, cavity_shape): the count per wall point, in the order of wall_idx."""
     if len(wall_idx) == 0:
         return np.zeros(0, dtype=np.int32)
+    # one cell of margin, so the cavity next to the walls is inside the grid
     lo = wall_idx.min(axis=0) - 1
     shape = wall_idx.max(axis=0) - lo + 2
-    occupied = np.zeros(tuple(shape), dtype=bool)
-    occupied[tuple((wall_idx - lo).T)] = True
+    wall = np.zeros(tuple(shape), dtype=bool)
+    wall[tuple((wall_idx - lo).T)] = True
+    occupied = wall.copy()
     cav_lo = np.maximum(-lo, 0)
     cav_hi = np.minimum(np.asarray(cavity_shape) - lo, shape)
     if np.all(cav_hi > cav_lo):
         occupied[tuple(slice(a, b) for a, b in zip(cav_lo, cav_hi))] = True
-    count = np.zeros(len(wall_idx), dtype=np.int32)
-    rel = wall_idx - lo
-    for d in range(wall_idx.shape[1]):
-        for step in (-1, 1):
-            nb = rel.copy()
-            nb[:, d] += step
-            count += ~occupied[tuple(nb.T)]
-    return count
+    return exposed_faces(wall, occupied)[tuple((wall_idx - lo).T)].astype(np.int32)
