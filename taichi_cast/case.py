@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any, Literal, Optional
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import CaseError
@@ -226,6 +227,77 @@ class Thermal(_Strict):
     stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
 
 
+class Shot(_Strict):
+    """Pressure die casting: the plunger's speed over time (or over its travel), as a table; the
+    inlet is the gate, and the melt crosses it at plunger speed x plunger area / gate area."""
+    plunger_diameter: float = Field(
+        gt=0, description="shot sleeve / plunger diameter, m (2D: a slot this wide per metre of "
+                          "depth)")
+    profile: list[list[float]] = Field(
+        description="[[time s or travel m, plunger speed m/s], ...], first column strictly "
+                    "increasing; linear in between, constant beyond the ends")
+    profile_by: Literal["time", "position"] = Field(
+        "time", description="first column of the profile: time since inlet.start (s) or "
+                            "plunger travel (m)")
+
+    @model_validator(mode="after")
+    def _table(self) -> "Shot":
+        rows = self.profile
+        if not rows:
+            raise ValueError("inlet.shot.profile is empty: give rows [time s, plunger speed m/s]")
+        for k, row in enumerate(rows):
+            if len(row) != 2:
+                raise ValueError(f"inlet.shot.profile[{k}] = {row} has {len(row)} values; each "
+                                 f"row is [{self.profile_by}, plunger speed]")
+            if row[0] < 0:
+                raise ValueError(f"inlet.shot.profile[{k}] starts at {row[0]:g} < 0: the "
+                                 f"{self.profile_by} column counts from 0")
+            if row[1] < 0:
+                raise ValueError(f"inlet.shot.profile[{k}] has plunger speed {row[1]:g} m/s < 0: "
+                                 f"the plunger only moves forward; give speeds >= 0")
+        for k in range(1, len(rows)):
+            if rows[k][0] <= rows[k - 1][0]:
+                raise ValueError(
+                    f"inlet.shot.profile is not increasing in {self.profile_by}: row {k} "
+                    f"({rows[k][0]:g}) does not come after row {k - 1} ({rows[k - 1][0]:g}); "
+                    f"sort the rows and give each {self.profile_by} once")
+        if max(r[1] for r in rows) <= 0:
+            raise ValueError("inlet.shot.profile never moves the plunger: give a speed > 0")
+        return self
+
+    def plunger_area(self, dim: int) -> float:
+        return math.pi * self.plunger_diameter ** 2 / 4.0 if dim == 3 else self.plunger_diameter
+
+    def plunger_speed(self, where: float) -> float:
+        """Plunger speed at `where` (time since start or travel, as profile_by says)."""
+        xs = [r[0] for r in self.profile]
+        vs = [r[1] for r in self.profile]
+        if where <= xs[0]:
+            return vs[0]
+        if where >= xs[-1]:
+            return vs[-1]
+        return float(np.interp(where, xs, vs))
+
+    @property
+    def max_plunger_speed(self) -> float:
+        return max(r[1] for r in self.profile)
+
+
+class Outlet(_Strict):
+    """A vent or the exit of an overflow: melt that enters the box leaves the simulation and is
+    counted (mass, heat, speed, first arrival); air always leaves through it (entrapment
+    analysis). Wall particles inside the box are removed, so a box across a wall cuts its hole."""
+    name: Optional[str] = Field(None, description="label in the results (default outlet<k>)")
+    lower: list[float] = Field(description="lower corner of the outlet box, m")
+    upper: list[float] = Field(description="upper corner, m")
+
+
+class Defects(_Strict):
+    cold_shut_margin: float = Field(
+        10.0, ge=0.0, description="two melt fronts that meet colder than liquidus + this (K) are "
+                                  "a cold shut")
+
+
 class Inlet(_Strict):
     """Where melt enters: a disc (3D) / segment (2D) or a rectangle, emitting at a prescribed speed
     (given directly, from a mass flow rate, or from a head height) and temperature."""
@@ -241,6 +313,8 @@ class Inlet(_Strict):
         None, gt=0, description="kg/s (kg/s per metre of depth in 2D); sets the speed")
     head: Optional[float] = Field(
         None, gt=0, description="pouring head height, m: speed sqrt(2 g head) (free fall)")
+    shot: Optional[Shot] = Field(
+        None, description="pressure die casting: a plunger speed profile sets the gate speed")
     start: float = Field(0.0, ge=0, description="time the pour starts, s")
     stop: Literal["filled", "time", "mass"] = Field(
         "filled", description="stop pouring when the cavity is full, at stop_time, or after "
@@ -257,10 +331,11 @@ class Inlet(_Strict):
 
     @model_validator(mode="after")
     def _complete(self) -> "Inlet":
-        given = [k for k in ("velocity", "mass_flow_rate", "head") if getattr(self, k) is not None]
+        given = [k for k in ("velocity", "mass_flow_rate", "head", "shot")
+                 if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("give exactly one of inlet.velocity (m/s), inlet.mass_flow_rate "
-                             f"(kg/s) or inlet.head (m); got {given or 'none'}")
+                             f"(kg/s), inlet.head (m) or [inlet.shot]; got {given or 'none'}")
         if self.shape == "disc" and self.radius is None:
             raise ValueError("inlet.shape = 'disc' needs inlet.radius (m)")
         if self.shape == "rectangle" and self.size is None:
@@ -300,6 +375,9 @@ class Case(_Strict):
     sph: SPHSettings
     fluid: list[FluidBlock] = Field(default_factory=list)
     inlet: Optional[Inlet] = Field(None, description="where melt is poured or injected")
+    outlet: list[Outlet] = Field(default_factory=list,
+                                 description="vents and overflow exits where melt may leave")
+    defects: Defects = Defects()
     process: Process = Process()
     materials: dict[str, MaterialSpec] = Field(
         default_factory=dict, description="custom materials by name, usable as fluid or mould")
@@ -342,6 +420,12 @@ class Case(_Strict):
             vec("inlet.normal", self.inlet.normal)
             if self.inlet.shape == "rectangle":
                 vec("inlet.size", self.inlet.size, d - 1)
+        for k, out in enumerate(self.outlet):
+            vec(f"outlet[{k}].lower", out.lower)
+            vec(f"outlet[{k}].upper", out.upper)
+            if any(a >= b for a, b in zip(out.lower, out.upper)):
+                raise ValueError(f"outlet[{k}].lower {out.lower} must be below outlet[{k}].upper "
+                                 f"{out.upper} on every axis")
         if self.domain is None:
             if not stl:
                 raise ValueError("missing key 'domain': add a [domain] table (lower, upper), or "

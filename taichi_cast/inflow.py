@@ -9,6 +9,11 @@ inflow has the right speed whatever the pressure ahead of it; a buffer particle 
 plane becomes liquid, and a new layer enters at the back whenever the last one has moved one
 spacing, so layers are exactly dx apart (no gaps, no overlaps).
 
+A shot profile (pressure die casting) makes the speed a function of time, or of the plunger's
+travel: the inlet is the gate, and the melt crosses it at v_gate = v_plunger A_plunger / A_gate
+with A_gate the inlet's lattice area, so the mass flow is exactly rho_0 v_plunger A_plunger (the
+shot sleeve itself is not simulated: its melt is the pool, the plunger's motion the profile).
+
 Particles come from a pool allocated once with the simulation and taken in order, never recycled:
 the melt poured is exactly (particles emitted) x (particle mass). The particle mass is rho_0 dx^d,
 so a mass flow rate gives the speed m_dot / (rho_0 A), A = (inlet lattice points) dx^(d-1): the
@@ -38,6 +43,16 @@ class InletPlan:
     stop_time: float | None
     stop_mass: float | None
     layer_spacing: float        # dx between buffer layers, m
+    shot: object = None         # case.Shot, or None for a constant speed
+    gate_ratio: float = 1.0     # A_plunger / A_gate (lattice area), with a shot
+    gate_area: float = 0.0      # lattice area of the inlet, m^2 (m in 2D)
+
+    def gate_speed(self, since_start: float, travel: float) -> float:
+        """Speed through the inlet plane now: constant, or from the shot profile."""
+        if self.shot is None:
+            return self.speed
+        where = since_start if self.shot.profile_by == "time" else travel
+        return self.shot.plunger_speed(where) * self.gate_ratio
 
     @property
     def points(self) -> int:
@@ -107,7 +122,11 @@ def plan_inlet(case, dx: float, rho0: float, lattice_origin, layers: int,
     # the mass as the particles store it (f32), so that poured mass = emitted x m exactly
     m = float(np.float32(rho0 * dx ** dim))
     area = len(offsets) * dx ** (dim - 1)
-    if inl.velocity is not None:
+    gate_ratio = 1.0
+    if inl.shot is not None:
+        gate_ratio = inl.shot.plunger_area(dim) / area
+        speed = inl.shot.max_plunger_speed * gate_ratio      # the fastest; the profile varies it
+    elif inl.velocity is not None:
         speed = float(inl.velocity)
     elif inl.head is not None:
         speed = math.sqrt(2.0 * g * inl.head)
@@ -115,7 +134,10 @@ def plan_inlet(case, dx: float, rho0: float, lattice_origin, layers: int,
         speed = float(inl.mass_flow_rate) / (rho0 * area)
     per_layer = len(offsets)
     if inl.stop == "time":
-        needed = math.ceil(speed * inl.stop_time / dx + 1) * per_layer
+        travel = speed * inl.stop_time
+        if inl.shot is not None:
+            travel = shot_travel(inl.shot, inl.stop_time) * gate_ratio
+        needed = math.ceil(travel / dx + 1) * per_layer
     elif inl.stop == "mass":
         needed = math.ceil(inl.stop_mass / m) + per_layer
     else:
@@ -124,7 +146,19 @@ def plan_inlet(case, dx: float, rho0: float, lattice_origin, layers: int,
     pool = needed + layers * per_layer
     return InletPlan(centre=np.asarray(inl.centre, float), normal=n, offsets=offsets, speed=speed,
                      layers=layers, particle_mass=m, pool=pool, start=inl.start, stop=inl.stop,
-                     stop_time=inl.stop_time, stop_mass=inl.stop_mass, layer_spacing=dx)
+                     stop_time=inl.stop_time, stop_mass=inl.stop_mass, layer_spacing=dx,
+                     shot=inl.shot, gate_ratio=gate_ratio, gate_area=area)
+
+
+def shot_travel(shot, duration: float, steps: int = 20000) -> float:
+    """Plunger travel after `duration` seconds of the profile, m (midpoint rule; a set-up
+    estimate for sizing the pool)."""
+    dt = duration / steps
+    s = 0.0
+    for k in range(steps):
+        t = (k + 0.5) * dt
+        s += shot.plunger_speed(t if shot.profile_by == "time" else s) * dt
+    return s
 
 
 def buffer_points(plan: InletPlan, dx: float) -> np.ndarray:

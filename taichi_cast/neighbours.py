@@ -32,10 +32,13 @@ SCAN_BLOCK = 1024
 @ti.data_oriented
 class NeighbourGrid:
     def __init__(self, dim: int, positions, fixed, lower, upper, cell_size: float,
-                 capacity: int, deterministic: bool):
+                 capacity: int, deterministic: bool, retired_from: int = 0):
         """positions: vector field of particle positions; fixed: i32 field, 0 for particles that
         move (fluid), nonzero for fixed ones (walls). Cells count their moving particles so a
-        fixed particle with no moving particle near can skip its scan."""
+        fixed particle with no moving particle near can skip its scan. With retired_from > 0, a
+        particle whose `fixed` code is at least that value has left the simulation (through an
+        outlet): it goes into one extra bin after every real cell, so the sorted order puts it
+        last and no neighbour scan ever meets it."""
         self.x = positions
         self.fixed = fixed
         self.dim = dim
@@ -45,15 +48,17 @@ class NeighbourGrid:
         self.shape = tuple(max(1, int(math.ceil(e / cell_size))) for e in extent)
         self.upper = self.lower + np.asarray(self.shape) * cell_size
         self.num_cells = int(np.prod(self.shape))
+        self.num_bins = self.num_cells + 1          # the last bin holds retired particles
+        self.retired_from = int(retired_from)
         self.capacity = capacity
         self.deterministic = deterministic
-        self.num_blocks = (self.num_cells + SCAN_BLOCK - 1) // SCAN_BLOCK
+        self.num_blocks = (self.num_bins + SCAN_BLOCK - 1) // SCAN_BLOCK
 
         self.grid_lower = ti.Vector(list(self.lower), dt=ti.f32)
         self.grid_shape = ti.Vector(list(self.shape), dt=ti.i32)
-        self.cell_count = ti.field(ti.i32, shape=self.num_cells)
-        self.cell_moving = ti.field(ti.i32, shape=self.num_cells)
-        self.cell_start = ti.field(ti.i32, shape=self.num_cells + 1)
+        self.cell_count = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_moving = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_start = ti.field(ti.i32, shape=self.num_bins + 1)
         self.block_sum = ti.field(ti.i32, shape=self.num_blocks)
         self.particle_cell = ti.field(ti.i32, shape=capacity)
         self.sorted_index = ti.field(ti.i32, shape=capacity)  # sorted slot -> particle index
@@ -83,34 +88,39 @@ class NeighbourGrid:
 
     @ti.kernel
     def _count(self, n: ti.i32):
-        for c in range(self.num_cells):
+        for c in range(self.num_bins):
             self.cell_count[c] = 0
             self.cell_moving[c] = 0
         self.escaped[None] = 0
         self.escaped_example[None] = -1
         for i in range(n):
-            c = self.cell_coord(self.x[i])
-            outside = 0
-            for d in ti.static(range(self.dim)):
-                # `not (a >= b)` also catches NaN coordinates
-                if not (c[d] >= 0 and c[d] < self.grid_shape[d]):
-                    outside = 1
-                c[d] = ti.max(0, ti.min(c[d], self.grid_shape[d] - 1))
-            if outside:
-                ti.atomic_add(self.escaped[None], 1)
-                ti.atomic_max(self.escaped_example[None], i)
-            lin = self.linear(c)
+            lin = self.num_cells
+            retired = False
+            if ti.static(self.retired_from > 0):
+                retired = self.fixed[i] >= self.retired_from
+            if not retired:
+                c = self.cell_coord(self.x[i])
+                outside = 0
+                for d in ti.static(range(self.dim)):
+                    # `not (a >= b)` also catches NaN coordinates
+                    if not (c[d] >= 0 and c[d] < self.grid_shape[d]):
+                        outside = 1
+                    c[d] = ti.max(0, ti.min(c[d], self.grid_shape[d] - 1))
+                if outside:
+                    ti.atomic_add(self.escaped[None], 1)
+                    ti.atomic_max(self.escaped_example[None], i)
+                lin = self.linear(c)
+                if self.fixed[i] == 0:
+                    ti.atomic_add(self.cell_moving[lin], 1)
             self.particle_cell[i] = lin
             ti.atomic_add(self.cell_count[lin], 1)
-            if self.fixed[i] == 0:
-                ti.atomic_add(self.cell_moving[lin], 1)
 
     @ti.kernel
     def _scan(self):
         # level 1: exclusive scan inside each block, in parallel over blocks
         for b in range(self.num_blocks):
             s = 0
-            end = ti.min((b + 1) * SCAN_BLOCK, self.num_cells)
+            end = ti.min((b + 1) * SCAN_BLOCK, self.num_bins)
             for k in range(b * SCAN_BLOCK, end):
                 self.cell_start[k] = s
                 s += self.cell_count[k]
@@ -123,9 +133,9 @@ class NeighbourGrid:
                 t = self.block_sum[k]
                 self.block_sum[k] = s
                 s += t
-            self.cell_start[self.num_cells] = s
+            self.cell_start[self.num_bins] = s
         # level 3: add the block offsets; cell_count becomes the fill cursor of the scatter
-        for k in range(self.num_cells):
+        for k in range(self.num_bins):
             self.cell_start[k] += self.block_sum[k // SCAN_BLOCK]
             self.cell_count[k] = 0
 

@@ -157,7 +157,7 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
             "compile_s": sim.compile_s, "health": sim.health(),
             "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.fluid_mass(),
             "stages": sim.stage_stats(), "solidification": sim.solidification_summary(),
-            "fill": sim.fill_summary(),
+            "fill": sim.fill_summary(), "outflow": sim.outflow_summary(),
         })
         fm = sim.fill_map()
         tmp = out / "fill_map.tmp.npz"

@@ -120,7 +120,11 @@ WALL = 1
 FROZEN = 2             # melt that solidified in place: fixed, conducting, a wall for the liquid
 INLET = 3              # melt in the inlet buffer: moves at the prescribed speed, pushes the liquid
 POOL = 4               # not yet emitted (never inside the active range [0, n_active))
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool"}
+VENTED = 5             # left through an outlet (vent, overflow exit): counted, out of play
+SPILLED = 6            # left over the top of the mould (a spill): counted, out of play
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool",
+              VENTED: "vented", SPILLED: "spilled"}
+MELT_KINDS = (FLUID, FROZEN, INLET)   # melt still in the simulation
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
 KD_EXPONENT = 2.5 * KD_PACKING
 HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
@@ -202,10 +206,16 @@ def resolve(case: Case) -> Resolved:
     thermal_active = case.thermal.enabled and (thermal_mould or len(temps) > 1)
     warnings = []
     if c < 10.0 * v_expected * (1 - 1e-9):
+        what = ("the shot's fastest gate speed" if case.inlet is not None and case.inlet.shot
+                is not None and v_in >= 0.5 * v_expected else "the expected speed")
+        c_need = 10.0 * v_expected
+        dt_now = case.sph.cfl * h0 / (c + v_expected)
+        dt_need = case.sph.cfl * h0 / (c_need + v_expected)
         warnings.append(
-            f"sph.sound_speed = {c:.3g} m/s is less than 10 x the expected speed "
-            f"({v_expected:.3g} m/s): density may vary by more than 1 % (eq. 22 needs c >= 10 v); "
-            f"leave sound_speed unset to derive it.")
+            f"sph.sound_speed = {c:.3g} m/s is less than 10 x {what} ({v_expected:.3g} m/s): "
+            f"the density may vary by more than 1 % (weak compressibility, eq. 22, needs "
+            f"c >= 10 v). Raising it to {c_need:.3g} m/s (or leaving it unset) makes the time "
+            f"step {dt_now / dt_need:.2g} x shorter ({dt_need:.2g} s instead of {dt_now:.2g} s).")
     return Resolved(dx=dx, h0=h0, support=support, cell_size=cell, sound_speed=c,
                     max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
                     eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
@@ -222,6 +232,9 @@ def inlet_speed(case: Case) -> float:
         return float(inl.velocity)
     if inl.head is not None:
         return math.sqrt(2.0 * float(np.linalg.norm(case.gravity_vector())) * inl.head)
+    if inl.shot is not None:
+        # the fastest gate speed of the profile (nominal gate area)
+        return inl.shot.max_plunger_speed * inl.shot.plunger_area(case.dim) / inlet_area(case)
     rho0 = case.material(inl.material).density
     return float(inl.mass_flow_rate / (rho0 * inlet_area(case)))
 
@@ -399,11 +412,16 @@ class Simulation:
             idx_w = np.zeros((0, d), dtype=int)
             exposed_w = np.zeros(0, dtype=np.int32)
         x_w = lattice.lattice_to_points(lo, dx, idx_w)
-        self.n_fluid = len(x_f)
-        self.n_wall = len(x_w)
         # the cavity on the lattice: the sampled STL cavity, or the whole domain box
         self.cavity_mask = (self.mould_sample.cavity if self.mould_sample is not None
                             else np.ones(tuple(n_cav), dtype=bool))
+        self._check_outlets(lo, dx, x_w, idx_w)
+        if case.outlet:
+            # an outlet cuts its hole: the wall particles inside its box go
+            keep = ~self._in_outlets(x_w)
+            x_w, idx_w, exposed_w = x_w[keep], idx_w[keep], exposed_w[keep]
+        self.n_fluid = len(x_f)
+        self.n_wall = len(x_w)
         self.inlet = None
         n_pool = 0
         if case.inlet is not None:
@@ -534,6 +552,36 @@ class Simulation:
             raise CaseError(f"the {where} is not over the cavity's opening: {lost} of its "
                             f"{plan.points} points pour onto the mould or past it{opening}.")
 
+    def _in_outlets(self, pts: np.ndarray) -> np.ndarray:
+        inside = np.zeros(len(pts), dtype=bool)
+        for out in self.case.outlet:
+            inside |= np.all((pts >= np.asarray(out.lower)) & (pts <= np.asarray(out.upper)), axis=1)
+        return inside
+
+    def _check_outlets(self, lo, dx, x_w, idx_w):
+        """Each outlet must reach the cavity or cut through a wall, else no melt ever gets there;
+        and where is the top of the walls (melt leaving the domain above it has spilled)."""
+        case = self.case
+        cav_pts = lattice.lattice_to_points(lo, dx, np.argwhere(self.cavity_mask)) \
+            if self.mould_sample is not None else None
+        for k, out in enumerate(case.outlet):
+            a, b = np.asarray(out.lower), np.asarray(out.upper)
+            walls_in = int(np.all((x_w >= a) & (x_w <= b), axis=1).sum())
+            if cav_pts is not None:
+                reach = bool(np.all((cav_pts >= a - dx) & (cav_pts <= b + dx), axis=1).any())
+            else:
+                dlo = np.asarray(case.domain.lower) - dx
+                dhi = np.asarray(case.domain.upper) + dx
+                reach = bool(np.all((a <= dhi) & (b >= dlo)))
+            if not reach and walls_in == 0:
+                name = out.name or f"outlet{k}"
+                raise CaseError(
+                    f"outlet[{k}] ('{name}', {a.tolist()} .. {b.tolist()} m) touches neither the "
+                    f"cavity nor a wall, so no melt can reach it: place the box where the melt "
+                    f"should leave (across the wall at a vent's or overflow's end), in the same "
+                    f"metres as the domain (the domain spans "
+                    f"{np.round(lo, 4).tolist()} .. {np.round(case.domain.upper, 4).tolist()} m).")
+
     def _hydrostatic_density(self, x_f, x_w, mats):
         """Initial densities in hydrostatic equilibrium under each block's own free surface."""
         g = np.asarray(self.res.gravity, float)
@@ -626,6 +674,16 @@ class Simulation:
         self.fill_count = ti.field(ti.i32, shape=())
         self.opening_count = ti.field(ti.i32, shape=())
 
+        # outlets (vents, overflow exits) and, in the last slot, melt spilled over the top
+        n_out = len(self.case.outlet)
+        self.n_outlets = n_out
+        self.outlet_lo = ti.Vector.field(dim, ti.f32, shape=max(n_out, 1))
+        self.outlet_hi = ti.Vector.field(dim, ti.f32, shape=max(n_out, 1))
+        self.out_count = ti.field(ti.i32, shape=n_out + 1)
+        self.out_mass = ti.field(ti.f64, shape=n_out + 1)
+        self.out_enthalpy = ti.field(ti.f64, shape=n_out + 1)
+        self.out_mass_speed = ti.field(ti.f64, shape=n_out + 1)
+        self.out_first = ti.field(ti.f32, shape=n_out + 1)
         self.t_field = ti.field(ti.f64, shape=())
         self.dt_field = ti.field(ti.f64, shape=())
         self.a_max = ti.field(ti.f32, shape=())
@@ -640,7 +698,8 @@ class Simulation:
         lo = np.asarray(self.case.domain.lower) - margin
         hi = np.asarray(self.case.domain.upper) + margin
         self.grid = NeighbourGrid(dim, self.state.x, self.props.kind, lo, hi, res.cell_size, n,
-                                  deterministic=(self.arch == "cpu"))
+                                  deterministic=(self.arch == "cpu"), retired_from=VENTED)
+        self._spill_rule()
         # constants baked into the kernels
         self.max_support = float(res.cell_size)
         self.cell_volume = float(res.dx ** dim)
@@ -672,6 +731,31 @@ class Simulation:
         self.inlet_centre = ti.Vector(list(inl.centre) if inl else [0.0] * dim, dt=ti.f32)
         self.inlet_normal = ti.Vector(list(inl.normal) if inl else [0.0] * dim, dt=ti.f32)
         self.lattice_origin = ti.Vector(list(self.case.domain.lower), dt=ti.f32)
+
+    def _spill_rule(self):
+        """Where the top is open (an STL mould's opening, a box without a top wall), melt leaving
+        the domain through the top face, or anywhere above the top of the walls (over the rim),
+        has spilled: counted, not an error. Anywhere else it went through a wall: an error."""
+        g = np.asarray(self.res.gravity, float)
+        self.spill_axis = -1
+        self.spill_sign = 1.0
+        self.wall_top = 1e30
+        self.top_face = 1e30
+        self.top_open = False
+        if not np.any(g != 0):
+            return
+        axis = int(np.argmax(np.abs(g)))
+        sign = 1.0 if g[axis] < 0 else -1.0           # 'up' along the axis: against gravity
+        self.spill_axis, self.spill_sign = axis, sign
+        x_w = self._init["x"][self.n_fluid:self.n_fluid + self.n_wall]
+        if len(x_w):
+            self.wall_top = float(np.max(sign * x_w[:, axis])) + 0.5 * self.res.dx
+        dom = self.case.domain
+        face = ("-+"[int(sign > 0)]) + "xyz"[axis]
+        self.top_face = float(sign * (np.asarray(dom.upper if sign > 0 else dom.lower)[axis])
+                              + 0.5 * self.res.dx)
+        self.top_open = (self.mould_sample is not None or dom.walls == "none"
+                         or (dom.wall_faces is not None and face not in dom.wall_faces))
 
     def _upload(self):
         init = self._init
@@ -721,6 +805,10 @@ class Simulation:
         self.opening_cells = int(np.sum(code == 2))
         self.cavity_field.from_numpy(code)
         self.arrival.fill(-1.0)
+        if self.n_outlets:
+            self.outlet_lo.from_numpy(np.array([o.lower for o in self.case.outlet], np.float32))
+            self.outlet_hi.from_numpy(np.array([o.upper for o in self.case.outlet], np.float32))
+        self.out_first.fill(-1.0)
         # pouring state (host side): the depth of the last buffer layer behind the inlet plane
         self.pouring = False
         self.pour_done = False
@@ -732,8 +820,10 @@ class Simulation:
         self.fill_time = None
         self.fill_reason = None
         self.pool_exhausted_at = None
-        self._buffer_clear_time = 0.0
         self._inlet_open = False
+        self._speed_now = 0.0
+        self.plunger_travel = 0.0
+        self.shot_history = []
         self.pour_stopped_at = None
         self.t_field[None] = 0.0
         self.t_heat[None] = 0.0
@@ -988,17 +1078,51 @@ class Simulation:
                 if bad:
                     ti.atomic_add(self.nan_count[None], 1)
                 else:
+                    gone = 0
+                    for k in ti.static(range(self.n_outlets)):
+                        if gone == 0:
+                            inside = 1
+                            for d in ti.static(range(self.dim)):
+                                if x[d] < self.outlet_lo[k][d] or x[d] > self.outlet_hi[k][d]:
+                                    inside = 0
+                            if inside:
+                                self._retire(i, k, v_new)
+                                gone = 1
                     out = 0
                     for d in ti.static(range(self.dim)):
                         if x[d] < self.dom_lo[d] or x[d] > self.dom_hi[d]:
                             out = 1
-                    if out:
-                        ti.atomic_add(self.escaped[None], 1)
-                        ti.atomic_max(self.escaped_example[None], self.props.id[i])
-                    if ti.static(self.density_mode != 1):
+                    if out and gone == 0:
+                        spill = 0
+                        if ti.static(self.spill_axis >= 0 and self.top_open):
+                            up = self.spill_sign * x[self.spill_axis]
+                            if up >= self.wall_top or up > self.top_face:
+                                spill = 1
+                        if spill:
+                            self._retire(i, self.n_outlets, v_new)
+                            gone = 1
+                        else:
+                            ti.atomic_add(self.escaped[None], 1)
+                            ti.atomic_max(self.escaped_example[None], self.props.id[i])
+                    if ti.static(self.density_mode != 1) and gone == 0:
                         ti.atomic_max(self.rho_dev[None],
                                       ti.abs(rho_new / self.rho0[self.props.material[i]] - 1.0))
 
+
+    @ti.func
+    def _retire(self, i, k, v):
+        """Melt particle i leaves the simulation through outlet k (k = n_outlets: spilled over
+        the top); its mass, enthalpy and speed are counted. It keeps its last position and
+        velocity (the snapshots show where it left) but the neighbour grid bins it apart."""
+        self.props.kind[i] = VENTED if k < self.n_outlets else SPILLED
+        mass = ti.cast(self.props.mass[i], ti.f64)
+        ti.atomic_add(self.out_count[k], 1)
+        ti.atomic_add(self.out_mass[k], mass)
+        ti.atomic_add(self.out_enthalpy[k], mass * self.state.H[i])
+        ti.atomic_add(self.out_mass_speed[k], mass * ti.cast(v.norm(), ti.f64))
+        t = ti.cast(self.t_field[None], ti.f32)
+        if self.out_first[k] < 0.0:
+            self.out_first[k] = t
 
     # ------------------------------------------------------------ heat (eqs. 23-24)
     @ti.func
@@ -1065,7 +1189,7 @@ class Simulation:
         self.liquid_left[None] = 0
         for i in range(n):
             kind = self.props.kind[i]
-            if kind != WALL or ti.static(self.mould_thermal):
+            if kind < VENTED and (kind != WALL or ti.static(self.mould_thermal)):
                 m = self.props.material[i]
                 wall_i = 1 if kind == WALL else 0
                 acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
@@ -1080,7 +1204,7 @@ class Simulation:
                 self.work.solid_nbrs[i] = acc.solid
         for i in range(n):
             kind = self.props.kind[i]
-            if kind != WALL or ti.static(self.mould_thermal):
+            if kind < VENTED and (kind != WALL or ti.static(self.mould_thermal)):
                 m = self.props.material[i]
                 dH = self.work.dH[i]
                 H = self.state.H[i] + dt * dH
@@ -1142,7 +1266,8 @@ class Simulation:
         self.liquid_left[None] = 0
         for i in range(n):
             self._set_phase(i, self.props.material[i], self.state.H[i])
-            if self.props.kind[i] != WALL and self.state.fs[i] < 1.0:
+            kind = self.props.kind[i]
+            if kind != WALL and kind < VENTED and self.state.fs[i] < 1.0:
                 ti.atomic_add(self.liquid_left[None], 1)
 
     @ti.kernel
@@ -1252,32 +1377,49 @@ class Simulation:
             self._pour(self.t - t_before)
 
     def _pour(self, dt: float):
-        """Inlet bookkeeping after a flow step: start, new buffer layers, stop (inflow.py)."""
+        """Inlet bookkeeping after a flow step: start, new buffer layers, stop (inflow.py), and
+        the next step's speed (a shot profile changes it)."""
         plan = self.inlet
         dx = self.res.dx
+        moved = self._speed_now * dt           # how far the buffer went in this step
+        if self.pouring and plan.shot is not None:
+            self.plunger_travel += moved / plan.gate_ratio
         if self.pour_done:
-            # the buffer still behind the plane flows in at the same speed, then the inlet closes
-            if self.t >= self._buffer_clear_time and self._inlet_open:
-                self.inlet_speed[None] = 0.0
-                self._inlet_open = False
+            # the buffer still behind the plane flows in, then the inlet closes
+            if self._inlet_open:
+                self.last_layer_depth += moved
+                if self.last_layer_depth >= 0.5 * dx:
+                    self._set_speed(0.0)
+                    self._inlet_open = False
+                else:
+                    self._set_speed(self._profile_speed())
             return
         if not self.pouring:
             if self.t + 1e-12 < plan.start:
                 return
             self.pouring = True
-            self.inlet_speed[None] = plan.speed
             self._inlet_open = True
+            self._set_speed(self._profile_speed())
             for layer in range(plan.layers):
                 if not self._emit_layer(-(layer + 0.5) * dx):
                     break
             return
-        self.last_layer_depth += plan.speed * dt
+        self.last_layer_depth += moved
         while self.last_layer_depth >= -(plan.layers - 1.5) * dx:
             if self._stop_due() or not self._emit_layer(self.last_layer_depth - dx):
                 self.pour_done = True
                 self.pour_stopped_at = self.t
-                self._buffer_clear_time = self.t + (0.5 * dx - self.last_layer_depth) / plan.speed
                 break
+        self._set_speed(self._profile_speed())
+
+    def _profile_speed(self) -> float:
+        return self.inlet.gate_speed(self.t - self.inlet.start, self.plunger_travel)
+
+    def _set_speed(self, v: float):
+        """The inlet speed on the device, written only when it changes."""
+        if v != self._speed_now:
+            self._speed_now = v
+            self.inlet_speed[None] = v
 
     def _emit_layer(self, depth: float) -> bool:
         plan = self.inlet
@@ -1297,7 +1439,7 @@ class Simulation:
         if plan.stop == "time":
             # stop_time is when melt stops crossing the plane: the buffer behind it drains
             # (layers - 1) spacings after the last layer enters
-            drain = (plan.layers - 1) * self.res.dx / plan.speed
+            drain = (plan.layers - 1) * self.res.dx / max(self._speed_now, 1e-12)
             stop = self.t >= plan.start + plan.stop_time - drain
         elif plan.stop == "mass":
             stop = (self.emitted + plan.points) * plan.particle_mass > plan.stop_mass * (1 + 1e-9)
@@ -1354,7 +1496,7 @@ class Simulation:
         th = self.case.thermal
         if self.stage != "flow" or not self.thermal_active or th.heat_only == "never":
             return
-        if self.inlet is not None and (self.pouring_active or self.t < self._buffer_clear_time
+        if self.inlet is not None and (self.pouring_active or self._inlet_open
                                        or self.emitted == 0):
             return                    # the melt cannot be at rest while it is still poured
         if th.max_flow_time is not None and self.t >= th.max_flow_time * (1 - 1e-12):
@@ -1427,6 +1569,7 @@ class Simulation:
             self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
         self.update_fill()
         self.fill_history.append([self.t, self.fill_fraction])
+        self._record_shot()
         if on_frame:
             on_frame(self, 0)
         k = 0
@@ -1437,11 +1580,19 @@ class Simulation:
                 t_frame = self.t + self.case.output.heat_frame_interval
             self.advance_to(min(t_frame, end), progress=progress)
             self.fill_history.append([self.t, self.fill_fraction])
+            self._record_shot()
             k += 1
             if progress:
                 progress(self.t)
             if on_frame:
                 on_frame(self, k)
+
+    def _record_shot(self):
+        """[t, plunger speed, gate speed, plunger travel] per frame of a die-casting shot."""
+        if self.inlet is not None and self.inlet.shot is not None:
+            ratio = self.inlet.gate_ratio
+            self.shot_history.append([self.t, self._speed_now / ratio, self._speed_now,
+                                      self.plunger_travel])
 
     # --------------------------------------------------------- diagnostics
     def check_health(self):
@@ -1500,7 +1651,8 @@ class Simulation:
         """All particles in their original order, as numpy arrays (SI units, T in deg C).
 
         Only particles in play: a pour adds its particles at the end, in the order they entered.
-        kind: 0 liquid, 1 mould/wall, 2 frozen melt, 3 melt in the inlet buffer. Thermal results
+        kind: 0 liquid, 1 mould/wall, 2 frozen melt, 3 melt in the inlet buffer, 5 left through
+        an outlet, 6 spilled over the top (5 and 6 keep where and how fast they left). Thermal results
         per particle: H (J/kg),
         fs (solid fraction), t_frozen (when it became rigid, -1 if not), t_solid (when f_s reached
         1, -1 if not), cooling_rate (K/s) and thermal_gradient (K/m) at t_solid, and niyama =
@@ -1568,7 +1720,27 @@ class Simulation:
         """Mass of the melt in play: liquid, frozen and in the inlet buffer."""
         mass = self.props.mass.to_numpy()[: self.n_active]
         kind = self.props.kind.to_numpy()[: self.n_active]
-        return float(mass[kind != WALL].astype(np.float64).sum())
+        return float(mass[np.isin(kind, MELT_KINDS)].astype(np.float64).sum())
+
+    def outflow_summary(self) -> dict:
+        """What left through each outlet and over the top (spilled): particles, mass, the heat
+        it carried, its mean speed on leaving (mass-weighted) and when the first melt left."""
+        count = self.out_count.to_numpy()
+        mass = self.out_mass.to_numpy()
+        heat = self.out_enthalpy.to_numpy()
+        ms = self.out_mass_speed.to_numpy()
+        first = self.out_first.to_numpy()
+        names = [o.name or f"outlet{k}" for k, o in enumerate(self.case.outlet)] + ["spilled"]
+        out = {}
+        for k, name in enumerate(names):
+            out[name] = {"particles": int(count[k]), "mass_kg": float(mass[k]),
+                         "enthalpy_J": float(heat[k]),
+                         "mean_speed_m_s": float(ms[k] / mass[k]) if mass[k] > 0 else None,
+                         "first_s": float(first[k]) if first[k] >= 0 else None}
+        return out
+
+    def outflow_mass(self) -> float:
+        return float(self.out_mass.to_numpy().sum())
 
     def fill_summary(self) -> dict:
         """Pour and fill numbers for run.json."""
@@ -1582,9 +1754,19 @@ class Simulation:
                 "particles_emitted": self.emitted, "pool": plan.pool,
                 "mass_poured_kg": self.emitted * plan.particle_mass,
                 "inlet_points": plan.points, "inlet_speed_m_s": plan.speed,
+                "inlet_area": plan.gate_area,
                 "mass_flow_rate_kg_s": plan.mass_flow_rate,
                 "pour_stopped_s": self.pour_stopped_at,
                 "pool_exhausted_s": self.pool_exhausted_at})
+            if plan.shot is not None:
+                shot = plan.shot
+                nominal = inlet_area(self.case)
+                out["shot"] = {
+                    "plunger_area": shot.plunger_area(self.dim), "gate_area_lattice": plan.gate_area,
+                    "gate_area_nominal": nominal, "gate_ratio": plan.gate_ratio,
+                    "gate_ratio_nominal": shot.plunger_area(self.dim) / nominal,
+                    "plunger_travel_m": self.plunger_travel,
+                    "history": self.shot_history}
         return out
 
     def fill_map(self) -> dict:
@@ -1596,7 +1778,7 @@ class Simulation:
         """Headline thermal results: time to full solidification and where the melt froze last
         (the last `last_fraction` of the melt mass to reach f_s = 1)."""
         snap = self.snapshot()
-        melt = snap["kind"] != WALL
+        melt = np.isin(snap["kind"], MELT_KINDS)
         t_solid = snap["t_solid"][melt].astype(np.float64)
         out = {
             "thermal_active": self.thermal_active,

@@ -155,3 +155,35 @@ def pour_tank(stop="time", end_time=0.6, spacing=0.002, **inlet):
         "schema": 1, "name": "pour", "dim": 2, "end_time": end_time,
         "domain": {"lower": [0, 0], "upper": [0.1, 0.12]},
         "sph": {"spacing": spacing}, "inlet": spec, "output": {"fps": 20}})
+
+
+def torricelli_mould(path, dx=0.0015):
+    """STL (mm) of a mould body for Torricelli's tank: a tank 150 mm wide, open at the top, whose
+    3 dx thick floor has a 6 dx slot in the middle, over a closed catch chamber 20 mm tall. Returns
+    the heights (m) of the tank floor's top and underside. Needs manifold3d (test extra)."""
+    import manifold3d as mf
+    import trimesh
+    mm = 1000.0
+    floor_top, floor_bottom = 0.030, 0.030 - 3 * dx
+    body = mf.Manifold.cube([0.170, 0.010, 0.080]).translate([0, -0.005, 0])
+    tank = mf.Manifold.cube([0.150, 0.020, 0.060]).translate([0.010, -0.010, floor_top])
+    slot = mf.Manifold.cube([6 * dx, 0.020, floor_top - floor_bottom + 0.002]).translate(
+        [0.085 - 3 * dx, -0.010, floor_bottom - 0.001])
+    chamber = mf.Manifold.cube([0.150, 0.020, floor_bottom - 0.004]).translate([0.010, -0.010, 0.004])
+    # the slab is 10 mm deep in y; the cut-outs run through it, which a 2D section (y = 0) ignores
+    solid = body - tank - slot - chamber
+    mesh = solid.to_mesh()
+    tm = trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * mm, faces=mesh.tri_verts)
+    tm.export(path)
+    return floor_top, floor_bottom
+
+
+def torricelli_case(stl, dx=0.0015, depth=0.045, outlet_top=0.010, end_time=0.3, **sph):
+    return case_from_dict({
+        "schema": 1, "name": "torricelli", "dim": 2, "end_time": end_time,
+        "sph": {"spacing": dx, "max_expected_speed": 1.3, **sph},
+        "fluid": [{"material": "water", "lower": [0.010, 0.030], "upper": [0.160, 0.030 + depth]}],
+        "mould": {"stl": str(stl), "units": "mm", "role": "mould", "seed": [0.08, 0.0, 0.05],
+                  "section": {"normal": "y", "offset": 0.0}},
+        "outlet": [{"name": "catch", "lower": [0.0, 0.0], "upper": [0.170, outlet_top]}],
+    })

@@ -1,0 +1,87 @@
+"""Outlets and spills: what leaves is counted, and Torricelli's law for the speed it leaves at."""
+import math
+
+import numpy as np
+import pytest
+
+from physics_cases import torricelli_case, torricelli_mould
+from taichi_cast.case import case_from_dict
+from taichi_cast.simulation import FLUID, SPILLED, VENTED, Simulation
+
+G = 9.81
+
+
+def test_torricelli_outflow_speed(tmp_path):
+    """A tank 45 mm deep drains through a slot in its floor into a catch chamber; the melt is
+    taken out 15.5 mm below the slot. Bernoulli along the free jet: the speed there is
+    sqrt(v_o^2 + 2 g fall), v_o the speed leaving the slot, which Torricelli gives as
+    sqrt(2 g h), h the level above the slot. Both within 10 % over 0.1-0.3 s; the mass the tank
+    lost is exactly what reached the outlet or is on its way."""
+    stl = tmp_path / "torricelli.stl"
+    dx = 0.0015
+    floor_top, floor_bottom = torricelli_mould(stl, dx)
+    outlet_top = 0.010
+    # alpha = 0.005: the default artificial viscosity (0.02) is 60 x water's at this resolution
+    # and slows a jet 6 spacings wide by a few per cent more
+    sim = Simulation(torricelli_case(stl, dx, outlet_top=outlet_top, end_time=0.3,
+                                     artificial_viscosity=0.005), mould_cache=False)
+    width = 0.150
+
+    def level():
+        snap = sim.snapshot()
+        in_tank = np.sum((snap["kind"] == FLUID) & (snap["x"][:, 1] > floor_top))
+        return floor_top + in_tank * dx * dx / width     # lattice volume / tank width
+
+    sim.advance_to(0.1)
+    o1 = sim.outflow_summary()["catch"]
+    lev1 = level()
+    sim.advance_to(0.3)
+    o2 = sim.outflow_summary()["catch"]
+    lev2 = level()
+    assert o2["particles"] > 200
+    m = o2["mass_kg"] - o1["mass_kg"]
+    v_catch = (o2["mean_speed_m_s"] * o2["mass_kg"] - o1["mean_speed_m_s"] * o1["mass_kg"]) / m
+    lev = 0.5 * (lev1 + lev2)
+    v_slot = math.sqrt(v_catch ** 2 - 2 * G * (floor_bottom - outlet_top))
+    torricelli = math.sqrt(2 * G * (lev - floor_bottom))
+    assert abs(v_slot / torricelli - 1) < 0.10, (v_slot, torricelli)
+    assert abs(v_catch / math.sqrt(2 * G * (lev - outlet_top)) - 1) < 0.10
+    # mass: in play + out = initial, to rounding
+    assert sim.fluid_mass() + sim.outflow_mass() == pytest.approx(sim.initial_mass, rel=1e-9)
+    snap = sim.snapshot()
+    gone = snap["kind"] == VENTED
+    assert gone.sum() == o2["particles"]
+    assert np.all(snap["x"][gone, 1] <= outlet_top + 1e-6)   # they keep where they left
+
+
+def test_spill_over_an_open_top_is_counted_not_an_error():
+    """Melt thrown up out of a box without a top wall has spilled: counted, the run goes on."""
+    case = case_from_dict({
+        "schema": 1, "name": "spill", "dim": 2, "end_time": 0.06,
+        "domain": {"lower": [0, 0], "upper": [0.04, 0.03], "wall_faces": ["-x", "+x", "-y"]},
+        "sph": {"spacing": 0.002, "max_expected_speed": 3.0},
+        "fluid": [{"material": "water", "lower": [0.01, 0.0], "upper": [0.03, 0.01],
+                   "velocity": [0.0, 2.5]}],
+    })
+    sim = Simulation(case)
+    sim.run()
+    out = sim.outflow_summary()["spilled"]
+    assert out["particles"] > 0
+    assert np.sum(sim.snapshot()["kind"] == SPILLED) == out["particles"]
+    assert sim.fluid_mass() + out["mass_kg"] == pytest.approx(sim.initial_mass, rel=1e-9)
+
+
+def test_a_closed_box_never_spills():
+    """The same throw in a box with a lid: the lid stops it, nothing counts as spilled."""
+    case = case_from_dict({
+        "schema": 1, "name": "lid", "dim": 2, "end_time": 0.04,
+        "domain": {"lower": [0, 0], "upper": [0.04, 0.03]},
+        "sph": {"spacing": 0.002, "max_expected_speed": 3.0},
+        "fluid": [{"material": "water", "lower": [0.01, 0.0], "upper": [0.03, 0.01],
+                   "velocity": [0.0, 2.5]}],
+    })
+    sim = Simulation(case)
+    sim.run()
+    assert sim.outflow_summary()["spilled"]["particles"] == 0
+    snap = sim.snapshot()
+    assert np.all(snap["x"][snap["kind"] == FLUID, 1] < 0.03 + 0.001)
