@@ -8,7 +8,10 @@ Layout of an output folder (a contract other scripts rely on):
                                     cavity cell first held melt (arrival, -1 never)
     DIR/case.resolved.toml          the case with every default and derived value filled in
     DIR/run.json                    versions, arch, particle counts, steps, timings, status, the
-                                    stages (flow / heat-only) and the solidification summary
+                                    stages (flow / heat-only), the solidification, fill, outflow
+                                    and defect summaries
+    DIR/summary.json                the headline numbers: fill time and fraction, solidification
+                                    time, defect flags with where, particles, steps, wall time
 Files are written to a temporary name and renamed, so a file that exists is complete.
 """
 from __future__ import annotations
@@ -78,6 +81,28 @@ def quick_case(case: Case) -> Case:
         "heat_frame_interval": min(case.output.heat_frame_interval, end / 3.0)})
     return case.model_copy(update={"sph": sph, "end_time": end, "output": output,
                                    "name": case.name})
+
+
+def summary(manifest: dict) -> dict:
+    """The headline numbers of a run, from its manifest (run.json has the detail)."""
+    fill = manifest.get("fill", {})
+    sol = manifest.get("solidification", {})
+    d = manifest.get("defects", {})
+    out = manifest.get("outflow", {})
+    flags = {k: d[k]["flag"] for k in ("misrun", "cold_shut", "entrapment") if k in d}
+    return {
+        "case": manifest["case"], "status": manifest["status"],
+        "fill_time_s": fill.get("fill_time_s"), "filled_fraction": fill.get("fill_fraction"),
+        "filled_by": fill.get("filled_by"),
+        "mass_poured_kg": fill.get("mass_poured_kg"),
+        "time_to_full_solidification_s": sol.get("time_to_full_solidification_s"),
+        "min_melt_temperature_C": (sol.get("melt_temperature") or {}).get("min"),
+        "defect_flags": flags,
+        "defects": d,
+        "outflow_kg": {k: v["mass_kg"] for k, v in out.items()},
+        "particles": manifest["particles"], "steps": manifest["steps"],
+        "simulated_s": manifest["simulated_time"], "wall_s": manifest["wall_s"],
+    }
 
 
 def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | None = None,
@@ -167,5 +192,8 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
             manifest["status"] = "completed (all melt solid)"
         if sim.steps:
             manifest["particle_steps_per_s"] = sim.n * sim.steps / max(manifest["wall_s"], 1e-9)
+        manifest["defects"] = sim.defect_summary()
         write_manifest()
+        _atomic_write_bytes(out / "summary.json",
+                            (json.dumps(summary(manifest), indent=2) + "\n").encode())
     return manifest

@@ -133,7 +133,11 @@ OPENING_FULL = 0.6     # melt over this share of the opening's cells: the pourin
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 310  # 3D: props 20 + state 76 + record 16 (each twice, for sorting) + work 76 + grid 8
+BYTES_PER_PARTICLE = 334  # 3D: props 20 + state 76 + record 20 (each twice, for sorting) + work 92 + grid 8
+FRONT_EVERY = 10       # flow steps between two checks for melt fronts meeting (cold shuts)
+SURFACE_SHEPARD = 0.85 # a particle whose kernel sum of neighbour volumes is below this: surface
+FRONT_FACING = -0.5    # two surface normals facing each other: n_i . n_j below this
+FRONT_CLOSING = 0.25   # ... closing at more than this fraction of the faster one's speed
 MAX_CELLS = 200_000_000
 VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 
@@ -628,10 +632,11 @@ class Simulation:
                                        v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
                                        drho_diss_prev=ti.f32)
         self.record_t = ti.types.struct(t_frozen=ti.f32, t_solid=ti.f32, cooling_rate=ti.f32,
-                                        gradient=ti.f32)
+                                        gradient=ti.f32, t_cold_shut=ti.f32)
         self.work_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, p=ti.f32,
                                       p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32, mu=ti.f32,
-                                      k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32)
+                                      k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32,
+                                      normal=vec, shepard=ti.f32)
         # what the force pass carries per particle i through its neighbour loop: the sums
         # (conservative and dissipative parts apart, see the time integration) and i's own values
         self.pair_acc_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, v=vec,
@@ -640,6 +645,9 @@ class Simulation:
         # the conduction pass's per-particle carry: sums and i's own values
         self.heat_acc_t = ti.types.struct(dH=ti.f32, grad=vec, solid=ti.i32, T=ti.f32, k=ti.f32,
                                           wall=ti.i32)
+        # the cold-shut check's carries: kernel sum and colour gradient; a front's meeting
+        self.surf_acc_t = ti.types.struct(s=ti.f32, g=vec)
+        self.front_acc_t = ti.types.struct(n=vec, v=vec, met=ti.i32, T_other=ti.f32)
         self.props = self.props_t.field(shape=n)
         self.state = self.state_t.field(shape=n)
         self.record = self.record_t.field(shape=n)
@@ -662,6 +670,7 @@ class Simulation:
         self.t_heat = ti.field(ti.f64, shape=())          # time of the last conduction pass
         self.liquid_left = ti.field(ti.i32, shape=())    # melt particles with f_s < 1
         self.frozen_count = ti.field(ti.i32, shape=())
+        self.front_meetings = ti.field(ti.i32, shape=())   # surface pairs meeting, any temperature
         self.momentum_frozen = ti.Vector.field(dim, ti.f64, shape=())
         self.e_exterior = ti.field(ti.f64, shape=())     # heat gained through the outer surface
         # inflow: the inlet's in-plane offsets and its current speed
@@ -732,6 +741,26 @@ class Simulation:
         self.inlet_normal = ti.Vector(list(inl.normal) if inl else [0.0] * dim, dt=ti.f32)
         self.lattice_origin = ti.Vector(list(self.case.domain.lower), dt=ti.f32)
 
+    def _vents(self) -> np.ndarray:
+        """Cavity lattice cells through which air can leave: the open top (an STL mould's
+        opening, the top row of a box without a lid) and the cells at each outlet."""
+        mask = np.zeros(self.cavity_mask.shape, dtype=bool)
+        if self.mould_sample is not None:
+            mask |= self.mould_sample.opening
+        elif self.top_open and self.spill_axis >= 0:
+            sl = [slice(None)] * mask.ndim
+            sl[self.spill_axis] = -1 if self.spill_sign > 0 else 0
+            mask[tuple(sl)] = True
+        if self.case.outlet:
+            idx = np.argwhere(self.cavity_mask)
+            pts = lattice.lattice_to_points(self.case.domain.lower, self.res.dx, idx)
+            pad = 1.5 * self.res.dx
+            for out in self.case.outlet:
+                near = np.all((pts >= np.asarray(out.lower) - pad)
+                              & (pts <= np.asarray(out.upper) + pad), axis=1)
+                mask[tuple(idx[near].T)] = True
+        return mask & self.cavity_mask
+
     def _spill_rule(self):
         """Where the top is open (an STL mould's opening, a box without a top wall), melt leaving
         the domain through the top face, or anywhere above the top of the walls (over the rim),
@@ -794,11 +823,14 @@ class Simulation:
         self.state.H.from_numpy(H)
         self.record.t_frozen.fill(-1.0)
         self.record.t_solid.fill(-1.0)
+        self.record.t_cold_shut.fill(-1.0)
+        self.fronts_met = 0
         if self.inlet is not None:
             self.inlet_offsets.from_numpy(self.inlet.offsets.astype(np.float32))
             self.inlet_speed[None] = 0.0
             law = self.laws[self.inlet_material]
             self.inlet_H = float(enthalpy(law, self.case.inlet.temperature))
+        self.vent_mask = self._vents()
         code = self.cavity_mask.astype(np.int8)
         if self.mould_sample is not None:
             code[self.mould_sample.opening & self.cavity_mask] = 2
@@ -1312,6 +1344,67 @@ class Simulation:
             self._set_phase(i, m, H_in)
             self.record.t_frozen[i] = -1.0
             self.record.t_solid[i] = -1.0
+            self.record.t_cold_shut[i] = -1.0
+
+    # ------------------------------------------------------------ cold shuts
+    @ti.func
+    def _surface_task(self, i, j, xij, r2, acc: ti.template()):
+        """Kernel sum of neighbour volumes (1 inside the liquid) and its gradient (the colour
+        gradient, pointing into the liquid), over every particle but retired ones."""
+        h = self.h0
+        if r2 < 4.0 * h * h and r2 > 1e-12 * h * h:
+            r = ti.sqrt(r2)
+            vol = self.props.mass[j] / self.state.rho[j]
+            if self.props.kind[j] == WALL:
+                vol = self.cell_volume
+            acc.s += vol * w_cubic(r, h, self.dim)
+            acc.g += vol * xij * (dwdr_cubic(r, h, self.dim) / r)
+
+    @ti.func
+    def _front_task(self, i, j, xij, r2, acc: ti.template()):
+        """Two surface particles facing each other and closing in: fronts meeting."""
+        if self.props.kind[j] == FLUID and self.work.shepard[j] < SURFACE_SHEPARD:
+            nj = self.work.normal[j]
+            if acc.n.dot(nj) < FRONT_FACING:
+                vij = acc.v - self.state.v[j]
+                r = ti.sqrt(r2)
+                closing = -vij.dot(xij) / r
+                top = ti.max(acc.v.norm(), self.state.v[j].norm())
+                if closing > FRONT_CLOSING * top and closing > 1e-3:
+                    acc.met = 1
+                    acc.T_other = ti.min(acc.T_other, self.state.T[j])
+
+    @ti.kernel
+    def _fronts(self, n: ti.i32, margin: ti.f32):
+        """Where two melt fronts meet (heuristic on the SPH free surface): surface particles
+        (kernel sum < SURFACE_SHEPARD) whose outward normals face each other and that close in
+        faster than FRONT_CLOSING of their speed. A meeting colder than liquidus + margin (both
+        particles) is a cold shut: the first time is kept per particle (record.t_cold_shut)."""
+        for i in range(n):
+            if self.props.kind[i] == FLUID:
+                acc = self.surf_acc_t(s=self.props.mass[i] / self.state.rho[i]
+                                      * w_cubic(0.0, self.h0, self.dim),
+                                      g=ti.Vector.zero(ti.f32, self.dim))
+                self.grid.for_each_neighbour(i, self.state.x[i], self.max_support,
+                                             self._surface_task, acc)
+                self.work.shepard[i] = acc.s
+                nrm = ti.Vector.zero(ti.f32, self.dim)
+                gl = acc.g.norm()
+                if gl > 0.0:
+                    nrm = acc.g / gl          # into the liquid; facing fronts: opposite normals
+                self.work.normal[i] = nrm
+        for i in range(n):
+            if self.props.kind[i] == FLUID and self.work.shepard[i] < SURFACE_SHEPARD:
+                acc = self.front_acc_t(n=self.work.normal[i], v=self.state.v[i], met=0,
+                                       T_other=1e30)
+                self.grid.for_each_neighbour(i, self.state.x[i], self.max_support,
+                                             self._front_task, acc)
+                if acc.met:
+                    ti.atomic_add(self.front_meetings[None], 1)
+                    m = self.props.material[i]
+                    if ti.max(self.state.T[i], acc.T_other) < self.th_Tl[m] + margin and \
+                            self.record.t_cold_shut[i] < 0.0:
+                        self.record.t_cold_shut[i] = ti.cast(self.t_field[None], ti.f32)
 
     @ti.kernel
     def _track_fill(self, n: ti.i32, t: ti.f32):
@@ -1368,6 +1461,8 @@ class Simulation:
             self._forces(n)
             if self.thermal_active and self.flow_steps % self.heat_every == 0:
                 self._conduct(n)      # H over the time since the last pass (eq. 24)
+            if self.solidifying and self.flow_steps % FRONT_EVERY == 0:
+                self._fronts(n, self.case.defects.cold_shut_margin)
             euler = int(self.flow_steps % VERLET_EULER_EVERY == 0)
             self._integrate(n, target, euler)
             self.flow_steps += 1
@@ -1687,6 +1782,140 @@ class Simulation:
             "cooling_rate": rate,
             "thermal_gradient": G,
             "niyama": niyama,
+            "t_cold_shut": rec["t_cold_shut"][order],
+            **self._defect_flags(state["x"][order], props["kind"][order]),
+        }
+
+    # ----------------------------------------------------------- defects
+    @property
+    def casting(self) -> bool:
+        """Defects are analysed for casting processes: a pour, or an STL mould."""
+        return self.inlet is not None or self.mould_sample is not None
+
+    def _defect_maps(self, x, kind):
+        """Lattice masks now: trapped air (empty cavity with no way to a vent) and unfilled
+        cavity (never reached by melt)."""
+        from . import defects
+        origin = np.asarray(self.case.domain.lower, float)
+        melt = defects.melt_cells(x[np.isin(kind, MELT_KINDS)], origin, self.res.dx,
+                                  self.cavity_mask.shape)
+        regions, labels = defects.air_regions(self.cavity_mask, melt, self.vent_mask, origin,
+                                              self.res.dx)
+        trapped_ids = [k + 1 for k, r in enumerate(regions) if r["trapped"]]
+        trapped = np.isin(labels, trapped_ids) if trapped_ids else np.zeros_like(melt)
+        unfilled = self.cavity_mask & (self.arrival.to_numpy() < 0)
+        return regions, trapped, unfilled
+
+    def _defect_flags(self, x, kind) -> dict:
+        """Per particle: melt bordering trapped air (entrapment) and frozen melt bordering a
+        region the melt never reached (misrun front)."""
+        n = len(x)
+        if not self.casting:
+            return {"entrapment": np.zeros(n, bool), "misrun_front": np.zeros(n, bool)}
+        from . import defects
+        _, trapped, unfilled = self._defect_maps(x, kind)
+        origin = np.asarray(self.case.domain.lower, float)
+        melt = np.isin(kind, MELT_KINDS)
+        entrap = melt & defects.particle_flags(x, origin, self.res.dx, trapped)
+        front = (kind == FROZEN) & defects.particle_flags(x, origin, self.res.dx, unfilled)
+        return {"entrapment": entrap, "misrun_front": front}
+
+    def defect_summary(self) -> dict:
+        """Misrun, cold shuts and trapped air (summary.json): flags, where, when."""
+        from scipy import ndimage
+
+        from . import defects
+        if not self.casting:
+            return {"analysed": False, "why": "no pour and no STL mould: not a casting"}
+        snap = self.snapshot()
+        x, kind = snap["x"], snap["kind"]
+        origin = np.asarray(self.case.domain.lower, float)
+        dx = self.res.dx
+        regions, trapped, unfilled = self._defect_maps(x, kind)
+        # what stayed empty but is open to the pouring opening is headspace (a cup or sprue is
+        # not poured to the brim), not a misrun
+        arrival = self.arrival.to_numpy()
+        lab, _ = ndimage.label(unfilled, ndimage.generate_binary_structure(self.dim, 1))
+        opening = (self.mould_sample.opening if self.mould_sample is not None
+                   else np.zeros_like(unfilled))
+        head_ids = np.unique(lab[opening & (lab > 0)])
+        headspace = np.isin(lab, head_ids[head_ids > 0])
+        arrival = np.where(headspace, 0.0, arrival)
+        unfilled_regions = defects.misrun_regions(self.cavity_mask, arrival, origin, dx)
+        unfilled_frac = float(sum(r["fraction"] for r in unfilled_regions))
+        pour_over = not self.pouring_active and not self._inlet_open
+        # a misrun: part of the cavity never reached, and the melt around it froze (the front
+        # stopped). Where the melt around an empty pocket is mostly liquid, the melt went past it:
+        # that is trapped air or a run still under way, not a misrun.
+        melt_now = np.isin(kind, MELT_KINDS)
+        lab2, _ = ndimage.label(self.cavity_mask & (arrival < 0),
+                                ndimage.generate_binary_structure(self.dim, 1))
+        misrun_frac = 0.0
+        front = 0
+        for r in unfilled_regions:
+            c = np.floor((np.asarray(r["centroid_m"]) - origin) / dx).astype(int)
+            # the region's label: the label under one of its cells (its bbox's first cell that has it)
+            lo_c = np.floor((np.asarray(r["bbox_m"][0]) - origin) / dx).astype(int)
+            hi_c = np.floor((np.asarray(r["bbox_m"][1]) - origin) / dx).astype(int) + 1
+            box = lab2[tuple(slice(a, b) for a, b in zip(lo_c, hi_c))]
+            ids, counts = np.unique(box[box > 0], return_counts=True)
+            region_id = int(ids[np.argmax(counts)]) if len(ids) else 0
+            del c
+            border = melt_now & defects.particle_flags(x, origin, dx, lab2 == region_id)
+            share = float(np.mean(kind[border] == FROZEN)) if border.any() else 0.0
+            r["frozen_border_share"] = share
+            r["misrun"] = share >= 0.5
+            if r["misrun"]:
+                misrun_frac += r["fraction"]
+                front += int(np.sum(border & (kind == FROZEN)))
+        short = misrun_frac > 1.0 - self.case.process.fill_threshold
+        misrun = bool(short and pour_over)
+        if misrun:
+            why = (f"the melt froze before the cavity filled: {misrun_frac * 100:.1f} % of the "
+                   f"cavity was never reached, behind {front} frozen front particles")
+        elif short:
+            why = "the front froze, but the run ended while the melt was still being poured"
+        elif unfilled_frac > 1.0 - self.case.process.fill_threshold:
+            why = (f"{unfilled_frac * 100:.1f} % of the cavity never reached, but the melt around "
+                   f"it is still liquid: trapped air, too little metal, or a run ended early")
+        else:
+            why = "the cavity filled"
+        cold = snap["t_cold_shut"] >= 0
+        cold_regions = []
+        if cold.any():
+            cells = defects.melt_cells(x[cold], origin, dx, self.cavity_mask.shape)
+            lab, count = ndimage.label(ndimage.binary_dilation(cells, np.ones((3,) * self.dim)))
+            idx = np.floor((x[cold] - origin) / dx).astype(int)
+            idx = np.clip(idx, 0, np.asarray(self.cavity_mask.shape) - 1)
+            ids = lab[tuple(idx.T)]
+            for k in range(1, count + 1):
+                sel = ids == k
+                if not sel.any():
+                    continue
+                pts = x[cold][sel]
+                cold_regions.append({
+                    "particles": int(sel.sum()),
+                    "first_s": float(snap["t_cold_shut"][cold][sel].min()),
+                    "centroid_m": [float(v) for v in pts.mean(axis=0)],
+                    "bbox_m": [[float(v) for v in pts.min(axis=0)],
+                               [float(v) for v in pts.max(axis=0)]]})
+            cold_regions.sort(key=lambda r: -r["particles"])
+        trapped_regions = [r for r in regions if r["trapped"]]
+        return {
+            "analysed": True,
+            "misrun": {"flag": misrun, "why": why, "unfilled_fraction": unfilled_frac,
+                       "misrun_fraction": misrun_frac,
+                       "headspace_fraction": float(headspace.sum() / self.cavity_mask.sum()),
+                       "regions": unfilled_regions,
+                       "frozen_front_particles": front},
+            "cold_shut": {"flag": bool(cold.any()), "particles": int(cold.sum()),
+                          "margin_K": self.case.defects.cold_shut_margin,
+                          "front_meetings_checked": int(self.front_meetings[None]),
+                          "regions": cold_regions[:20]},
+            "entrapment": {"flag": bool(trapped_regions), "regions": trapped_regions[:20],
+                           "trapped_air_volume_m3": float(sum(r["volume_m3"]
+                                                              for r in trapped_regions)),
+                           "particles_bordering": int(np.sum(snap["entrapment"]))},
         }
 
     def thermal_mass(self) -> np.ndarray:

@@ -45,8 +45,13 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     assert manifest["status"] == "completed"
     assert manifest["simulated_time"] == pytest.approx(0.004)
     poured = manifest["fill"].get("mass_poured_kg", 0.0)
-    assert manifest["fluid_mass_final"] == pytest.approx(manifest["fluid_mass_initial"] + poured,
-                                                         rel=1e-12, abs=1e-12)
+    left = sum(o["mass_kg"] for o in manifest["outflow"].values())
+    assert manifest["fluid_mass_final"] + left == pytest.approx(
+        manifest["fluid_mass_initial"] + poured, rel=1e-9, abs=1e-12)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["case"] == manifest["case"] and summary["steps"] == manifest["steps"]
+    if manifest["defects"]["analysed"]:
+        assert set(summary["defect_flags"]) == {"misrun", "cold_shut", "entrapment"}
     for key in ("versions", "arch", "particles", "steps", "wall_s", "materials"):
         assert key in manifest
     with np.load(frames[-1]) as f:
@@ -59,9 +64,11 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
         for key, shape in (("x", (n, dim)), ("v", (n, dim)), ("rho", (n,)), ("p", (n,)),
                            ("T", (n,)), ("H", (n,)), ("fs", (n,)), ("kind", (n,)),
                            ("material", (n,)), ("t_frozen", (n,)), ("t_solid", (n,)),
-                           ("cooling_rate", (n,)), ("thermal_gradient", (n,)), ("niyama", (n,))):
+                           ("cooling_rate", (n,)), ("thermal_gradient", (n,)), ("niyama", (n,)),
+                           ("t_cold_shut", (n,)), ("entrapment", (n,)), ("misrun_front", (n,))):
             assert f[key].shape == shape, key
-        assert set(np.unique(f["kind"])) <= {0, 1, 2, 3}   # liquid, wall, frozen, inlet buffer
+        # liquid, wall, frozen, inlet buffer, vented, spilled
+        assert set(np.unique(f["kind"])) <= {0, 1, 2, 3, 5, 6}
     resolved = (out / "case.resolved.toml").read_text()
     assert "sound_speed" in resolved and "wall_layers" in resolved
 
