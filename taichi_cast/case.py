@@ -157,6 +157,10 @@ class Mould(_Strict):
     interface_htc: Optional[float] = Field(
         None, gt=0, description="metal/mould heat-transfer coefficient, W/m^2/K (sand ~400-800, "
                                 "metal dies ~1000-5000); default: perfect contact")
+    permeable: Optional[bool] = Field(
+        None, description="air escapes through the mould wall (sand) or only through the "
+                          "opening and outlets (a metal die); default: true for silica_sand and "
+                          "materials based on it")
     # geometry from STL
     stl: Optional[str] = Field(None, description="STL file, relative to the case file")
     units: Literal["m", "mm", "in"] = Field("m", description="units of the STL's coordinates")
@@ -536,6 +540,17 @@ class Case(_Strict):
         if missing_ok:
             return None
         raise KeyError(name)
+
+    def mould_permeable(self) -> bool:
+        """Can air leave through the mould wall? Sand can, a metal die cannot."""
+        m = self.mould
+        if m is None or m.material is None:
+            return False
+        if m.permeable is not None:
+            return m.permeable
+        spec = self.materials.get(m.material)
+        name = spec.base if spec is not None and spec.base else m.material
+        return name == "silica_sand"
 
     def fluid_materials(self) -> list[Material]:
         """Distinct fluid materials in order of first appearance."""

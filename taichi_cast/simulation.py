@@ -134,6 +134,8 @@ GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
 BYTES_PER_PARTICLE = 334  # 3D: props 20 + state 76 + record 20 (each twice, for sorting) + work 92 + grid 8
+DEFECT_MIN_CELLS = 3    # a defect region spans at least 3^d lattice cells: smaller pockets are
+                        # the particles' sampling noise (a melt film riding one layer off a wall)
 FRONT_EVERY = 10       # flow steps between two checks for melt fronts meeting (cold shuts)
 SURFACE_SHEPARD = 0.85 # a particle whose kernel sum of neighbour volumes is below this: surface
 FRONT_FACING = -0.5    # two surface normals facing each other: n_i . n_j below this
@@ -743,7 +745,8 @@ class Simulation:
 
     def _vents(self) -> np.ndarray:
         """Cavity lattice cells through which air can leave: the open top (an STL mould's
-        opening, the top row of a box without a lid) and the cells at each outlet."""
+        opening, the top row of a box without a lid), the cells at each outlet, and with a
+        permeable (sand) mould every cell along the mould wall."""
         mask = np.zeros(self.cavity_mask.shape, dtype=bool)
         if self.mould_sample is not None:
             mask |= self.mould_sample.opening
@@ -751,6 +754,19 @@ class Simulation:
             sl = [slice(None)] * mask.ndim
             sl[self.spill_axis] = -1 if self.spill_sign > 0 else 0
             mask[tuple(sl)] = True
+        if self.case.mould_permeable():
+            # a sand mould breathes: cavity next to the mould wall is vented
+            from scipy import ndimage
+            outside = ~self.cavity_mask
+            if self.mould_sample is None:
+                outside = np.pad(outside, 1, constant_values=True)
+                near = ndimage.binary_dilation(
+                    outside, ndimage.generate_binary_structure(mask.ndim, 1))
+                near = near[tuple(slice(1, -1) for _ in range(mask.ndim))]
+            else:
+                near = ndimage.binary_dilation(
+                    outside, ndimage.generate_binary_structure(mask.ndim, 1))
+            mask |= near
         if self.case.outlet:
             idx = np.argwhere(self.cavity_mask)
             pts = lattice.lattice_to_points(self.case.domain.lower, self.res.dx, idx)
@@ -831,6 +847,10 @@ class Simulation:
             law = self.laws[self.inlet_material]
             self.inlet_H = float(enthalpy(law, self.case.inlet.temperature))
         self.vent_mask = self._vents()
+        self.ever_trapped = np.zeros(self.cavity_mask.shape, dtype=bool)
+        self.entrapment_peak = {"peak_volume_m3": 0.0, "peak_time_s": None,
+                                "peak_centroid_m": None, "peak_regions": []}
+        self.entrapment_first = None
         code = self.cavity_mask.astype(np.int8)
         if self.mould_sample is not None:
             code[self.mould_sample.opening & self.cavity_mask] = 2
@@ -1665,6 +1685,7 @@ class Simulation:
         self.update_fill()
         self.fill_history.append([self.t, self.fill_fraction])
         self._record_shot()
+        self._watch_entrapment()
         if on_frame:
             on_frame(self, 0)
         k = 0
@@ -1676,6 +1697,7 @@ class Simulation:
             self.advance_to(min(t_frame, end), progress=progress)
             self.fill_history.append([self.t, self.fill_fraction])
             self._record_shot()
+            self._watch_entrapment()
             k += 1
             if progress:
                 progress(self.t)
@@ -1792,6 +1814,28 @@ class Simulation:
         """Defects are analysed for casting processes: a pour, or an STL mould."""
         return self.inlet is not None or self.mould_sample is not None
 
+    def _watch_entrapment(self):
+        """Per frame of the flow stage: air enclosed by melt with no way to a vent. Air is not
+        simulated, so the melt later fills such a pocket anyway; in the mould the air would stay
+        there (gas porosity): the pockets seen during the fill are the entrapment risk."""
+        if not self.casting or self.stage != "flow":
+            return
+        na = self.n_active
+        x = self.state.x.to_numpy()[:na]
+        kind = self.props.kind.to_numpy()[:na]
+        regions, trapped, _ = self._defect_maps(x, kind)
+        if not trapped.any():
+            return
+        self.ever_trapped |= trapped
+        vol = float(sum(r["volume_m3"] for r in regions if r["trapped"]))
+        if vol > self.entrapment_peak["peak_volume_m3"]:
+            big = [r for r in regions if r["trapped"]]
+            self.entrapment_peak = {"peak_volume_m3": vol, "peak_time_s": self.t,
+                                    "peak_centroid_m": big[0]["centroid_m"],
+                                    "peak_regions": big[:10]}
+        if self.entrapment_first is None:
+            self.entrapment_first = self.t
+
     def _defect_maps(self, x, kind):
         """Lattice masks now: trapped air (empty cavity with no way to a vent) and unfilled
         cavity (never reached by melt)."""
@@ -1800,7 +1844,7 @@ class Simulation:
         melt = defects.melt_cells(x[np.isin(kind, MELT_KINDS)], origin, self.res.dx,
                                   self.cavity_mask.shape)
         regions, labels = defects.air_regions(self.cavity_mask, melt, self.vent_mask, origin,
-                                              self.res.dx)
+                                              self.res.dx, min_cells=DEFECT_MIN_CELLS ** self.dim)
         trapped_ids = [k + 1 for k, r in enumerate(regions) if r["trapped"]]
         trapped = np.isin(labels, trapped_ids) if trapped_ids else np.zeros_like(melt)
         unfilled = self.cavity_mask & (self.arrival.to_numpy() < 0)
@@ -1841,7 +1885,8 @@ class Simulation:
         head_ids = np.unique(lab[opening & (lab > 0)])
         headspace = np.isin(lab, head_ids[head_ids > 0])
         arrival = np.where(headspace, 0.0, arrival)
-        unfilled_regions = defects.misrun_regions(self.cavity_mask, arrival, origin, dx)
+        unfilled_regions = defects.misrun_regions(self.cavity_mask, arrival, origin, dx,
+                                                  min_cells=DEFECT_MIN_CELLS ** self.dim)
         unfilled_frac = float(sum(r["fraction"] for r in unfilled_regions))
         pour_over = not self.pouring_active and not self._inlet_open
         # a misrun: part of the cavity never reached, and the melt around it froze (the front
@@ -1912,10 +1957,19 @@ class Simulation:
                           "margin_K": self.case.defects.cold_shut_margin,
                           "front_meetings_checked": int(self.front_meetings[None]),
                           "regions": cold_regions[:20]},
-            "entrapment": {"flag": bool(trapped_regions), "regions": trapped_regions[:20],
+            "entrapment": {
+                "flag": bool(trapped_regions) or bool(self.ever_trapped.any()),
+                "at_end": {"regions": trapped_regions[:20],
                            "trapped_air_volume_m3": float(sum(r["volume_m3"]
                                                               for r in trapped_regions)),
                            "particles_bordering": int(np.sum(snap["entrapment"]))},
+                "during_fill": {"first_s": self.entrapment_first,
+                                "cells_ever_trapped": int(self.ever_trapped.sum()),
+                                "volume_ever_trapped_m3": float(self.ever_trapped.sum())
+                                * dx ** self.dim,
+                                **self.entrapment_peak},
+                "note": "air is not simulated: the melt fills a pocket after it is enclosed, "
+                        "where the air would stay; checked at every frame of the flow stage"},
         }
 
     def thermal_mass(self) -> np.ndarray:

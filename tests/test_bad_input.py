@@ -22,7 +22,27 @@ def _cli(*args):
                           text=True, timeout=300)
 
 
+INLET = """
+[inlet]
+centre = [0.1, 0.17]
+normal = [0.0, -1.0]
+radius = 0.02
+material = "water"
+temperature = 20.0
+"""
+
 CASES = {
+    "outlet_inverted": (GOOD + "\n[[outlet]]\nlower = [0.1, 0.0]\nupper = [0.05, 0.01]\n",
+                        ["outlet[0].lower", "below"]),
+    "outlet_wrong_dim": (GOOD + "\n[[outlet]]\nlower = [0.1, 0.0, 0.0]\nupper = [0.15, 0.01, 1]\n",
+                         ["outlet[0].lower", "dim = 2"]),
+    "inlet_speed_twice": (GOOD + INLET + "velocity = 0.5\n[inlet.shot]\nplunger_diameter = 0.05\n"
+                          "profile = [[0.0, 0.1]]\n", ["exactly one of", "shot"]),
+    "shot_decreasing": (GOOD + INLET + "[inlet.shot]\nplunger_diameter = 0.05\n"
+                        "profile = [[0.0, 0.1], [0.02, 1.0], [0.01, 2.0]]\n",
+                        ["inlet.shot.profile", "not increasing", "row 2"]),
+    "negative_flow_rate": (GOOD + INLET + "mass_flow_rate = -2.0\n",
+                           ["inlet.mass_flow_rate", "greater than 0"]),
     "toml_syntax": (GOOD.replace("spacing = 0.005", "spacing = = 0.005"), ["line", "column"]),
     "misspelt_key": (GOOD.replace("spacing =", "spacng ="), ["sph.spacng", "spacing"]),
     "unknown_table": (GOOD + "\n[ouput]\nfps = 3\n", ["ouput", "output"]),
@@ -140,3 +160,13 @@ def test_liquid_leaving_an_open_domain_is_diagnosed():
     with pytest.raises(InstabilityError) as err:
         sim.advance_to(0.2)
     assert "left the domain" in str(err.value) and "walls = 'none'" in str(err.value)
+
+
+def test_an_outlet_no_melt_can_reach_is_refused(tmp_path):
+    """An outlet box far outside the tank: named, with the domain's extent, exit code 2."""
+    p = _write(tmp_path, GOOD + "\n[[outlet]]\nname = \"vent\"\nlower = [1.0, 1.0]\n"
+                              "upper = [1.1, 1.1]\n")
+    r = _cli("run", str(p), "--out", str(tmp_path / "out"), "--end-time", "0.001", "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert "outlet[0] ('vent'" in r.stderr and "touches neither" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -82,3 +82,24 @@ def test_fronts_meeting_below_liquidus_plus_margin_are_a_cold_shut(superheat, co
         x = snap["x"][flagged, 0]
         assert abs(np.median(x) - 0.015) < 0.002
         assert snap["t_cold_shut"][flagged].min() > 0.008
+
+
+@pytest.mark.parametrize("vented", [False, True])
+def test_air_in_a_closed_channel_end_is_trapped_and_a_vent_lets_it_out(tmp_path, vented):
+    """The hot fluidity pour into the steel die: the air in the channel ahead of the melt has no
+    way out (a die does not breathe) unless a vent at the channel's end lets it out."""
+    stl = tmp_path / "fluidity.stl"
+    fluidity_mould(stl)
+    case = fluidity_case(stl, A356.liquidus + 200.0, end_time=0.04)
+    if vented:
+        from taichi_cast.case import Outlet
+        case = case.model_copy(update={"outlet": [
+            Outlet(name="vent", lower=[0.0395, 0.0040], upper=[0.046, 0.0060])]})
+    sim = Simulation(case, mould_cache=False)
+    sim.run()
+    ent = sim.defect_summary()["entrapment"]
+    assert ent["flag"] is (not vented)
+    if not vented:
+        peak = ent["during_fill"]
+        assert peak["peak_volume_m3"] > 20 * DX * DX        # the channel's far part, at least
+        assert peak["peak_centroid_m"][0] > 0.02
