@@ -1500,7 +1500,14 @@ class Simulation:
         if self.pouring and plan.shot is not None:
             self.plunger_travel += moved / plan.gate_ratio
         if self.pour_done:
-            # the buffer still behind the plane flows in, then the inlet closes
+            if plan.shot is not None:
+                # a die-casting plunger stops where it is and stays: the buffer is its face,
+                # holding the melt in the biscuit (it would splash out of an open sleeve)
+                if self._inlet_open:
+                    self._set_speed(0.0)
+                    self._inlet_open = False
+                return
+            # a pour: the buffer still behind the plane flows in, then the inlet closes
             if self._inlet_open:
                 self.last_layer_depth += moved
                 if self.last_layer_depth >= 0.5 * dx:
@@ -1955,7 +1962,7 @@ class Simulation:
                        "frozen_front_particles": front},
             "cold_shut": {"flag": bool(cold.any()), "particles": int(cold.sum()),
                           "margin_K": self.case.defects.cold_shut_margin,
-                          "front_meetings_checked": int(self.front_meetings[None]),
+                          "front_contacts": int(self.front_meetings[None]),
                           "regions": cold_regions[:20]},
             "entrapment": {
                 "flag": bool(trapped_regions) or bool(self.ever_trapped.any()),
