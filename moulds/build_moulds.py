@@ -1,4 +1,4 @@
-"""Build four casting geometries as binary STL files (units: millimetres).
+"""Build five casting geometries as binary STL files (units: millimetres).
 
 Each STL is the CASTING itself -- the metal body a foundry user would export
 from CAD: the part plus its gating and risers, as one closed, watertight,
@@ -41,6 +41,12 @@ manifold3d boolean operations and written next to this script:
 4. ``crucible_cup.stl`` -- the quickest demo: a cup-shaped metal body, outer
    diameter 50, height 40 (z 0..40), wall 4, bottom 5.  Its flat annular rim
    at z = 40 is the highest face.
+
+5. ``gravity_plate.stl`` -- a small plate for a 3D gravity pour that runs in minutes: plate
+   50 x 40 x 12 (x 0..50, y 0..40, z 0..12), fed through an ingate 16 (y) x 10 (z) from a sprue of
+   diameter 20 (axis x = -15, y = 20) rising to z = 50 under a conical cup (diameter 20 at z = 50,
+   36 at z = 62). The cup top at z = 62 is the highest face. The wide sprue (10 spacings at 2 mm)
+   is what lets a coarse lattice carry the pour: a 14 mm sprue at 3 mm spacing chokes it.
 
 Round features are regular polygons (48 segments for diameters >= 30 mm, 32
 for the smaller ones), so volumes are slightly below the ideal circular ones.
@@ -162,6 +168,16 @@ def thin_lid() -> mf.Manifold:
     return union_all([lid, gate, runner, biscuit, *overflows])
 
 
+def gravity_plate() -> mf.Manifold:
+    """Small plate for gravity die casting in 3D: a wide sprue and cup beside it, short ingate."""
+    plate = box(0, 50, 0, 40, 0, 12)
+    # Ingate from the sprue foot into the plate, 1 mm into each.
+    ingate = box(-8 - OVERLAP, OVERLAP, 12, 28, 0, 10)
+    sprue = vertical_cylinder(-15, 20, 0, 50 + OVERLAP, 20, SEG_SMALL)
+    cup = vertical_cone(-15, 20, 50, 62, 20, 36, SEG_LARGE)
+    return union_all([plate, ingate, sprue, cup])
+
+
 def crucible_cup() -> mf.Manifold:
     """Cup-shaped casting: outer cylinder minus the bore (bore cut runs 1 mm past the rim)."""
     outer = vertical_cylinder(0, 0, 0, 40, 50, SEG_LARGE)
@@ -182,6 +198,7 @@ SPECS = [
     Spec("step_plate", step_plate, 100.0, (142.0, 30.0)),
     Spec("thin_lid", thin_lid, 29.0, (50.0, -45.0)),
     Spec("crucible_cup", crucible_cup, 40.0, (0.0, 0.0)),
+    Spec("gravity_plate", gravity_plate, 62.0, (-15.0, 20.0)),
 ]
 
 

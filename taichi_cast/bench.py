@@ -121,3 +121,34 @@ def _bench_heat(sim, steps: int, s_per_flow_step: float, flow_dt: float) -> dict
         "heat_only_dt_ratio": heat_dt / flow_dt,
         "heat_only_simulated_time_speedup": (heat_dt / heat_s) / (flow_dt / s_per_flow_step),
     }
+
+
+def run_render_bench(particles: int = 200_000, size=(1280, 720), frames: int = 10,
+                     arch: str = "cpu") -> dict:
+    """ms per frame of the renderer: a block of `particles` spheres (a melt column on the
+    lattice, a quarter of it hot) seen by the iso camera, colours from the temperature map."""
+    from .renderer import Renderer, camera_preset, colour_map
+
+    side = int(round((particles / 2) ** (1 / 3)))
+    nx, ny, nz = side, side, max(1, particles // (side * side))
+    dx = 0.002
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"),
+                 axis=-1).reshape(-1, 3)[:particles]
+    pts = ((g + 0.5) * dx).astype(np.float32)
+    T = 20.0 + 680.0 * (pts[:, 2] > 0.75 * pts[:, 2].max())
+    lut = colour_map("inferno")
+    cols = lut[(np.clip((T - 20) / 680, 0, 1) * 255).astype(int)]
+    w, h = size
+    cam = camera_preset("iso", pts.min(axis=0), pts.max(axis=0), w / h)
+    t0 = time.perf_counter()
+    ren = Renderer(w, h, len(pts), arch=arch)
+    ren.render(pts, cols, 0.5 * dx, cam)             # compiles
+    first_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        img = ren.render(pts, cols, 0.5 * dx, cam)
+    per = (time.perf_counter() - t0) / frames
+    covered = float(np.mean(np.any(img != img[0, 0], axis=2)))
+    return {"arch": arch, "particles": len(pts), "width": w, "height": h, "frames": frames,
+            "first_frame_s": first_s, "ms_per_frame": 1000 * per,
+            "image_fraction_covered": covered}

@@ -69,8 +69,21 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--no-cache", action="store_true")
     m.add_argument("--json", action="store_true", help="print one JSON object")
 
+    v = sub.add_parser("render", help="render the saved frames of a run to MP4 and PNGs")
+    v.add_argument("outdir", help="a run's output folder (with frames/, run.json)")
+    v.add_argument("--color-by", choices=("temperature", "fill", "solid_fraction", "speed"),
+                   default=None, action="append", dest="modes",
+                   help="colour mode (repeatable: one video each)")
+    v.add_argument("--camera", choices=("iso", "front", "side", "top"), default="iso",
+                   help="camera preset from the run's bounding box (2D runs: front)")
+    v.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT in pixels, even numbers")
+    v.add_argument("--fps", type=_positive_float, default=30.0, help="video frames per second")
+    v.add_argument("--no-png", action="store_true", help="only the MP4")
+    v.add_argument("--arch", choices=ARCHES, default="cpu")
+
     b = sub.add_parser("bench", help="particle-steps per second on a standard 3D dam break")
-    b.add_argument("--particles", type=_positive_int, default=100_000, help="fluid particles")
+    b.add_argument("--particles", type=_positive_int, default=None,
+                   help="fluid particles (default 100,000; 200,000 with --render)")
     b.add_argument("--steps", type=_positive_int, default=100, help="timed steps")
     b.add_argument("--warmup", type=int, default=20, help="untimed steps after the first")
     b.add_argument("--support-ratio", type=_positive_float, default=None,
@@ -78,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--arch", choices=ARCHES, default="cpu")
     b.add_argument("--thermal", action="store_true",
                    help="A356 in an H13 die: time the conduction pass and the heat-only stage too")
+    b.add_argument("--render", action="store_true",
+                   help="time the renderer instead: ms per 1280x720 frame at --particles "
+                        "(default 200,000 for this)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -177,14 +193,40 @@ def cmd_mould(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from .renderer import render_run
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise TaichiCastError(f"--size '{args.size}' is not WIDTHxHEIGHT, e.g. 1280x720") from None
+    if w < 16 or h < 16 or w % 2 or h % 2:
+        raise TaichiCastError(f"--size {w}x{h}: give even sizes of at least 16 (H.264 needs "
+                              f"even sizes), e.g. 1280x720")
+    out = Path(args.outdir)
+    if not (out / "frames").is_dir() or not (out / "run.json").is_file():
+        raise TaichiCastError(f"'{out}' is not a run's output folder (no frames/ or run.json): "
+                              f"give the --out folder of a taichi-cast run")
+    modes = args.modes or ["temperature"]
+    for mode in dict.fromkeys(modes):
+        info = render_run(out, mode, camera=args.camera, size=(w, h), fps=args.fps,
+                          png=not args.no_png, arch=args.arch)
+        print(f"{info['video']}: {info['frames']} frames, {info['ms_per_frame']:.0f} ms per frame")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
     if args.support_ratio is not None and not 1.8 <= args.support_ratio <= 5.0:
         raise TaichiCastError(f"--support-ratio {args.support_ratio} is outside 1.8..5.0 "
                               f"(support radius in units of dx; 2 is the common choice).")
-    res = run_bench(particles=args.particles, steps=args.steps, warmup=args.warmup,
-                    support_ratio=args.support_ratio, arch=args.arch, thermal=args.thermal)
+    if args.render:
+        from .bench import run_render_bench
+        res = run_render_bench(particles=args.particles or 200_000, arch=args.arch)
+    else:
+        res = run_bench(particles=args.particles or 100_000, steps=args.steps, warmup=args.warmup,
+                        support_ratio=args.support_ratio, arch=args.arch, thermal=args.thermal)
     if args.json:
         print(json.dumps(res))
     else:
@@ -198,7 +240,8 @@ def main(argv=None) -> int:
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     args = build_parser().parse_args(argv)
     try:
-        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould}[args.command](args)
+        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould,
+                "render": cmd_render}[args.command](args)
     except TaichiCastError as err:
         print(f"taichi-cast: error: {err}", file=sys.stderr)
         return err.exit_code

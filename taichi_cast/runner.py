@@ -189,7 +189,8 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
         np.savez_compressed(tmp, **fm)
         os.replace(tmp, out / "fill_map.npz")
         if sim.finished and manifest["status"] == "completed":
-            manifest["status"] = "completed (all melt solid)"
+            manifest["status"] = ("completed (cavity full)" if case.process.until == "filled"
+                                  else "completed (all melt solid)")
         if sim.steps:
             manifest["particle_steps_per_s"] = sim.n * sim.steps / max(manifest["wall_s"], 1e-9)
         manifest["defects"] = sim.defect_summary()

@@ -684,6 +684,7 @@ class Simulation:
         self.arrival = ti.field(ti.f32, shape=self.cavity_mask.shape)
         self.fill_count = ti.field(ti.i32, shape=())
         self.opening_count = ti.field(ti.i32, shape=())
+        self.opening_hit = ti.field(ti.i32, shape=self.cavity_mask.shape)
 
         # outlets (vents, overflow exits) and, in the last slot, melt spilled over the top
         n_out = len(self.case.outlet)
@@ -737,6 +738,7 @@ class Simulation:
         self.variable_h = bool(self.case.sph.variable_h)
         self.extrapolated_walls = self.case.sph.boundary == "extrapolated"
         self.has_inlet = self.inlet is not None
+        self.inlet_speed_nominal = float(self.inlet.speed) if self.inlet is not None else 0.0
         self.inlet_material_index = int(self.inlet_material) if self.inlet is not None else 0
         inl = self.inlet
         self.inlet_centre = ti.Vector(list(inl.centre) if inl else [0.0] * dim, dt=ti.f32)
@@ -1432,6 +1434,10 @@ class Simulation:
         cell held melt."""
         self.fill_count[None] = 0
         self.opening_count[None] = 0
+        for c in ti.grouped(self.opening_hit):
+            self.opening_hit[c] = 0
+        # melt standing in the opening: slower than the pour speed (the falling stream is faster)
+        standing2 = self.inlet_speed_nominal * self.inlet_speed_nominal
         for i in range(n):
             kind = self.props.kind[i]
             if kind == FLUID or kind == FROZEN:
@@ -1443,8 +1449,10 @@ class Simulation:
                 if inside:
                     if self.cavity_field[c] != 0:
                         ti.atomic_add(self.fill_count[None], 1)
-                        if self.cavity_field[c] == 2:
-                            ti.atomic_add(self.opening_count[None], 1)
+                        if self.cavity_field[c] == 2 and self.state.v[i].norm_sqr() < standing2:
+                      
+                            if ti.atomic_max(self.opening_hit[c], 1) == 0:
+                                ti.atomic_add(self.opening_count[None], 1)
                         if self.arrival[c] < 0.0:
                             self.arrival[c] = t
 

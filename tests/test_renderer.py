@@ -1,0 +1,95 @@
+"""The headless renderer: known scenes give the right pictures; videos read back."""
+import numpy as np
+import pytest
+
+from taichi_cast.renderer import (BACKGROUND, Camera, Renderer, colour_map, particle_colours,
+                                  render_run)
+
+W, H = 64, 48
+
+
+def _front_camera():
+    # looking along +y at the origin, perspective
+    return Camera(eye=(0.0, -1.0, 0.0), target=(0.0, 0.0, 0.0), fov_deg=40.0)
+
+
+def test_empty_scene_is_background_with_the_right_size_and_dtype():
+    img = Renderer(W, H, 4).render(np.zeros((0, 3)), np.zeros((0, 3)), 0.01, _front_camera())
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8
+    assert np.all(img == np.round(np.array(BACKGROUND) * 255).astype(np.uint8))
+
+
+def test_a_near_particle_hides_a_far_one():
+    ren = Renderer(W, H, 4)
+    pts = np.array([[0.0, 0.3, 0.0], [0.0, -0.3, 0.0]])      # far (blue), near (red)
+    cols = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    for order in ([0, 1], [1, 0]):                            # drawing order must not matter
+        img = ren.render(pts[order], cols[order], 0.05, _front_camera())
+        centre = img[H // 2, W // 2].astype(int)
+        assert centre[0] > 100 and centre[2] < 30, centre
+    # the far one alone is blue there, and the corners are background in both
+    img = ren.render(pts[:1], cols[:1], 0.05, _front_camera())
+    assert img[H // 2, W // 2, 2] > 100
+    assert np.all(img[0, 0] == img[-1, -1])
+
+
+def test_a_hot_block_shows_the_hot_end_of_the_map_where_it_is():
+    """A 2D 'snapshot': a cold mould row and a hot melt block on the right; the temperature mode
+    colours the block with the map's hot end, left half of the picture stays background."""
+    xs = np.arange(0.6, 1.0, 0.02)
+    zs = np.arange(0.2, 0.8, 0.02)
+    X, Z = np.meshgrid(xs, zs)
+    melt = np.stack([X.ravel(), Z.ravel()], axis=1)
+    snap = {"x": melt, "kind": np.zeros(len(melt), np.int32), "T": np.full(len(melt), 700.0),
+            "fs": np.zeros(len(melt)), "v": np.zeros_like(melt)}
+    lut = colour_map("inferno")
+    keep, cols = particle_colours(snap, "temperature", (20.0, 700.0), lut)
+    cam = Camera(eye=(0.5, -1.0, 0.5), target=(0.5, 0.0, 0.5), ortho_height=1.0)
+    img = Renderer(W, W, len(melt)).render(melt[keep], cols, 0.012, cam)
+    block = img[W // 2, int(0.8 * W)].astype(float)           # row z = 0.5, column x = 0.8
+
+    def cos(a, b):
+        return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    # shaded (0.45 .. 1 of its colour): the hue is the map's hot end, not its middle
+    assert cos(block, lut[-1]) > 0.99 and cos(block, lut[128]) < 0.95
+    assert block.max() >= 0.45 * 255 * lut[-1].max()
+    assert np.all(img[:, : int(0.45 * W)] == img[0, 0])      # nothing on the left
+
+
+def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
+    """A short real run through the CLI, rendered from its snapshots; the MP4 reads back with
+    the frame count and size, and rendering twice gives the same PNG frames."""
+    import subprocess
+    import sys
+
+    import imageio.v2 as iio
+
+    from conftest import MOULDS
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "run",
+                        str(MOULDS / "dambreak_2d.toml"), "--out", str(out), "--end-time", "0.02",
+                        "--set", "output.fps=200", "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    info = render_run(out, "temperature", size=(160, 96), fps=10)
+    assert info["frames"] == 5
+    reader = iio.get_reader(info["video"])
+    frames = [f for f in reader]
+    assert len(frames) == 5 and frames[0].shape == (96, 160, 3)
+    first = iio.imread(out / "png_temperature" / "frame_00000.png")
+    again = render_run(out, "speed", size=(160, 96), fps=10, out_name="again_speed")
+    assert again["frames"] == 5
+    render_run(out, "temperature", size=(160, 96), fps=10, out_name="again")
+    assert np.array_equal(first, iio.imread(out / "png_again" / "frame_00000.png"))
+    with pytest.raises(ValueError, match="even"):
+        Renderer(161, 96, 10)
+
+
+def test_render_cli_checks_its_input(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "render", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not a run's output folder" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "render", str(tmp_path),
+                        "--size", "641x360"], capture_output=True, text=True)
+    assert r.returncode == 2 and "even sizes" in r.stderr and "Traceback" not in r.stderr
