@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT in pixels, even numbers")
     v.add_argument("--fps", type=_positive_float, default=30.0, help="video frames per second")
     v.add_argument("--no-png", action="store_true", help="only the MP4")
+    v.add_argument("--paraview", action="store_true",
+                   help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
+    v.add_argument("--no-video", action="store_true", help="no MP4/PNG (with --paraview)")
     v.add_argument("--arch", choices=ARCHES, default="cpu")
 
     b = sub.add_parser("bench", help="particle-steps per second on a standard 3D dam break")
@@ -207,7 +210,12 @@ def cmd_render(args) -> int:
     if not (out / "frames").is_dir() or not (out / "run.json").is_file():
         raise TaichiCastError(f"'{out}' is not a run's output folder (no frames/ or run.json): "
                               f"give the --out folder of a taichi-cast run")
-    modes = args.modes or ["temperature"]
+    modes = [] if args.no_video else (args.modes or ["temperature"])
+    if args.paraview:
+        from .paraview import export_run
+        info = export_run(out)
+        print(f"{info['folder']}: " + ", ".join(f"{k}.pvd ({info['frames'][k]} frames)"
+                                                 for k in info["series"]))
     for mode in dict.fromkeys(modes):
         info = render_run(out, mode, camera=args.camera, size=(w, h), fps=args.fps,
                           png=not args.no_png, arch=args.arch)

@@ -82,6 +82,31 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
     assert np.array_equal(first, iio.imread(out / "png_again" / "frame_00000.png"))
     with pytest.raises(ValueError, match="even"):
         Renderer(161, 96, 10)
+    _check_paraview(out)
+
+
+def _check_paraview(out):
+    """The ParaView series through the CLI: one VTU per frame for melt and mould, the .pvd lists
+    them with their times, each VTU holds the frame's particles and every field."""
+    import re
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "render", str(out),
+                        "--paraview", "--no-video"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    pvd = (out / "paraview" / "melt.pvd").read_text()
+    files = re.findall(r'file="([^"]+)"', pvd)
+    times = [float(t) for t in re.findall(r'timestep="([^"]+)"', pvd)]
+    assert len(files) == 5 and times == sorted(times) and times[-1] == pytest.approx(0.02)
+    with np.load(sorted((out / "frames").glob("frame_*.npz"))[-1]) as f:
+        n_melt = int(np.isin(f["kind"], (0, 2, 3)).sum())
+    head = (out / "paraview" / files[-1]).read_bytes().split(b"<AppendedData")[0].decode()
+    assert f'NumberOfPoints="{n_melt}"' in head
+    names = dict(re.findall(r'Name="(\w+)" NumberOfComponents="(\d)"', head))
+    for key in ("T", "fs", "p", "rho", "t_solid", "niyama", "entrapment"):
+        assert names.get(key) == "1", key
+    assert names["v"] == "3"
+    assert (out / "paraview" / "mould.pvd").exists()
 
 
 def test_render_cli_checks_its_input(tmp_path):
