@@ -367,6 +367,27 @@ class Output(_Strict):
         1.0, gt=0, description="simulated seconds between frames in the heat-only stage")
 
 
+class Render(_Strict):
+    """Pictures and videos written at the end of `taichi-cast run` (taichi_cast/renderer.py)."""
+    enabled: bool = Field(True, description="render when the run ends (--no-render skips it)")
+    size: list[int] = Field([1280, 720], description="[width, height] in pixels, even")
+    camera: Literal["iso", "front", "side", "top"] = Field(
+        "iso", description="camera preset from the bounding box (2D: front, orthographic)")
+    modes: list[Literal["temperature", "fill", "solid_fraction", "speed"]] = Field(
+        ["temperature", "fill"], description="one video per colour mode")
+    fps: float = Field(30.0, gt=0, le=240, description="video frames per second")
+    png: bool = Field(True, description="also every frame as PNG")
+    paraview: bool = Field(True, description="ParaView series (paraview/melt.pvd, mould.pvd)")
+
+    @field_validator("size")
+    @classmethod
+    def _even(cls, v):
+        if len(v) != 2 or min(v) < 16 or v[0] % 2 or v[1] % 2:
+            raise ValueError(f"render.size {v}: give [width, height], even numbers of at least "
+                             f"16 pixels (H.264 needs even sizes), e.g. [1280, 720]")
+        return v
+
+
 class Case(_Strict):
     schema_version: int = Field(SCHEMA_VERSION, alias="schema")
     name: str = Field(min_length=1)
@@ -389,6 +410,7 @@ class Case(_Strict):
                                                      "adiabatic")
     thermal: Thermal = Thermal()
     output: Output = Output()
+    render: Render = Render()
 
     @field_validator("schema_version")
     @classmethod

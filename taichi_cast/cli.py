@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "instant-fill cases), all outputs written")
     r.add_argument("--no-cache", action="store_true", help="sample an STL mould again even if a "
                                                           "cached sample exists")
+    r.add_argument("--no-render", action="store_true",
+                   help="skip the [render] videos, PNGs and ParaView series at the end")
 
     m = sub.add_parser("mould", help="check an STL mould and sample it into particles")
     m.add_argument("stl", help="STL file (ASCII or binary)")
@@ -111,7 +113,7 @@ def cmd_run(args) -> int:
         case = quick_case(case)
     out = Path(args.out) if args.out else Path("renders") / case.name
     m = run_case(case, out, arch=args.arch, end_time=args.end_time, quiet=args.quiet,
-                 mould_cache=not args.no_cache)
+                 mould_cache=not args.no_cache, render=not args.no_render)
     if not args.quiet:
         print(f"{case.name}: {m['steps']} steps to t = {m['simulated_time']:.4g} s, "
               f"{m['particles']['total']} particles, {m['wall_s']:.1f} s; "

@@ -12,6 +12,8 @@ Layout of an output folder (a contract other scripts rely on):
                                     and defect summaries
     DIR/summary.json                the headline numbers: fill time and fraction, solidification
                                     time, defect flags with where, particles, steps, wall time
+    DIR/<mode>.mp4, DIR/png_<mode>/ the [render] videos and frames (renderer.py), one per mode
+    DIR/paraview/                   melt and mould VTU series with .pvd indexes (paraview.py)
 Files are written to a temporary name and renamed, so a file that exists is complete.
 """
 from __future__ import annotations
@@ -105,8 +107,35 @@ def summary(manifest: dict) -> dict:
     }
 
 
+def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False) -> dict:
+    """The case's [render]: one video (and PNGs) per colour mode and the ParaView series, from
+    the frames just written; timings and file sizes for run.json."""
+    from .renderer import render_run
+    r = case.render
+    done = {"videos": {}, "paraview": None}
+    t0 = time.perf_counter()
+    for mode in dict.fromkeys(r.modes):
+        info = render_run(out, mode, camera=r.camera, size=tuple(r.size), fps=r.fps, png=r.png,
+                          arch=arch)
+        info["bytes"] = os.path.getsize(info["video"])
+        done["videos"][mode] = info
+        if not quiet:
+            print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
+                  f"{info['ms_per_frame']:.0f} ms per frame", file=sys.stderr)
+    if r.paraview:
+        from .paraview import export_run
+        t1 = time.perf_counter()
+        info = export_run(out)
+        info["seconds"] = time.perf_counter() - t1
+        info["bytes"] = sum(p.stat().st_size for p in Path(info["folder"]).iterdir())
+        done["paraview"] = info
+    done["seconds"] = time.perf_counter() - t0
+    return done
+
+
 def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | None = None,
-             quiet: bool = False, overwrite: bool = True, mould_cache: bool = True) -> dict:
+             quiet: bool = False, overwrite: bool = True, mould_cache: bool = True,
+             render: bool = True) -> dict:
     """Simulate `case` and write frames, case.resolved.toml and run.json into `out`."""
     from .simulation import KIND_NAMES, Simulation  # imports taichi; keep the CLI's --help fast
 
@@ -197,4 +226,7 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
         write_manifest()
         _atomic_write_bytes(out / "summary.json",
                             (json.dumps(summary(manifest), indent=2) + "\n").encode())
+    if render and case.render.enabled:
+        manifest["render"] = render_outputs(case, out, arch=arch, quiet=quiet)
+        write_manifest()
     return manifest

@@ -41,6 +41,9 @@ CASES = {
     "shot_decreasing": (GOOD + INLET + "[inlet.shot]\nplunger_diameter = 0.05\n"
                         "profile = [[0.0, 0.1], [0.02, 1.0], [0.01, 2.0]]\n",
                         ["inlet.shot.profile", "not increasing", "row 2"]),
+    "render_odd_size": (GOOD + "\n[render]\nsize = [1281, 720]\n", ["render.size", "even"]),
+    "render_unknown_mode": (GOOD + '\n[render]\nmodes = ["temprature"]\n',
+                            ["render.modes", "temperature"]),
     "negative_flow_rate": (GOOD + INLET + "mass_flow_rate = -2.0\n",
                            ["inlet.mass_flow_rate", "greater than 0"]),
     "toml_syntax": (GOOD.replace("spacing = 0.005", "spacing = = 0.005"), ["line", "column"]),

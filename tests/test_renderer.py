@@ -68,8 +68,16 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "run",
                         str(MOULDS / "dambreak_2d.toml"), "--out", str(out), "--end-time", "0.02",
-                        "--set", "output.fps=200", "--quiet"], capture_output=True, text=True)
+                        "--set", "output.fps=200", "--set", "render.size=[160, 96]", "--quiet"],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+    # the run rendered by default: [render] modes, PNGs, ParaView, timings in run.json
+    import json
+    manifest = json.loads((out / "run.json").read_text())
+    assert set(manifest["render"]["videos"]) == {"temperature", "fill"}
+    assert manifest["render"]["videos"]["fill"]["bytes"] > 0
+    assert len(list((out / "png_fill").glob("frame_*.png"))) == 5
+    assert (out / "paraview" / "melt.pvd").exists()
     info = render_run(out, "temperature", size=(160, 96), fps=10)
     assert info["frames"] == 5
     reader = iio.get_reader(info["video"])

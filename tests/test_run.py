@@ -36,8 +36,10 @@ def _cli(*args, cwd=None):
 @pytest.mark.parametrize("case_file", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     out = tmp_path / "out"
+    # rendering is tested in test_renderer.py (it would add ~3 s per case here)
     r = _cli("run", str(case_file), "--out", str(out), "--end-time", "0.004",
-             "--set", "output.fps=500", "--set", "output.heat_frame_interval=0.002", "--quiet")
+             "--set", "output.fps=500", "--set", "output.heat_frame_interval=0.002", "--quiet",
+             "--no-render")
     assert r.returncode == 0, r.stderr
     frames = sorted((out / "frames").glob("frame_*.npz"))
     assert [f.name for f in frames] == ["frame_00000.npz", "frame_00001.npz", "frame_00002.npz"]
