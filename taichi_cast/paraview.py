@@ -4,6 +4,8 @@ with pyevtk (a maintained VTK writer; no VTK install needed).
     OUTDIR/paraview/melt_00000.vtu ...   the melt (liquid, frozen, inlet buffer) with every field
     OUTDIR/paraview/mould_00000.vtu ...  the mould particles with their temperature over time
     OUTDIR/paraview/melt.pvd, mould.pvd  the two time series (open them in ParaView)
+    OUTDIR/paraview/results.vtu          the result maps on the melt: fill time, temperature at
+                                         the end of fill, local solidification time, Niyama
 
 Particles that left the simulation (vented, spilled) are not written. 2D runs get y = 0 (the 2D axes
 become x and z, as in the renderer).
@@ -72,9 +74,22 @@ def export_run(run_dir) -> dict:
             path = pointsToVTK(str(base), *_coords(snap["x"][sel]), data=_fields(snap, sel))
             series[name].addFile(filepath=path, sim_time=t)   # stored relative to the .pvd
             written[name] += 1
+    # the result maps (results.py) on the melt's final positions, as their own dataset
+    if (run_dir / "summary.json").exists():
+        from .results import particle_maps
+        maps = particle_maps(run_dir)
+        data = {k: np.ascontiguousarray(maps[k], dtype=np.float32)
+                for k in ("fill_time", "T_end_of_fill", "t_solid", "niyama")}
+        if len(maps["x"]):
+            pointsToVTK(str(out / "results"), *_coords(maps["x"]), data=data)
+            paths_results = str(out / "results.vtu")
+        else:
+            paths_results = None
+    else:
+        paths_results = None
     paths = {}
     for name, group in series.items():
         if written[name]:
             group.save()
             paths[name] = str(out / f"{name}.pvd")
-    return {"folder": str(out), "series": paths, "frames": written}
+    return {"folder": str(out), "series": paths, "frames": written, "results": paths_results}

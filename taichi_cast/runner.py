@@ -122,6 +122,8 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
         if not quiet:
             print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
                   f"{info['ms_per_frame']:.0f} ms per frame", file=sys.stderr)
+    from .results import history_plot, result_maps
+    done["pictures"] = [result_maps(out), history_plot(out)]
     if r.paraview:
         from .paraview import export_run
         t1 = time.perf_counter()
@@ -186,9 +188,19 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
                    "[{elapsed}<{remaining}]", file=sys.stderr,
                    mininterval=0.1 if sys.stderr.isatty() else 10.0)
 
+    history = []          # per frame: t, fill fraction, melt T mean / min, solid fraction mean
+
     def on_frame(s, k):
-        write_frame(frames_dir / f"frame_{k:05d}.npz", s.snapshot())
+        snap = s.snapshot()
+        write_frame(frames_dir / f"frame_{k:05d}.npz", snap)
         manifest["frames"] = k + 1
+        melt = np.isin(snap["kind"], (0, 2, 3))
+        row = [float(snap["t"]), s.fill_fraction, None, None, None]   # None: no melt yet
+        if melt.any():
+            w = snap["mass"][melt].astype(np.float64)
+            row[2:] = [float(np.average(snap["T"][melt], weights=w)), float(snap["T"][melt].min()),
+                       float(np.average(snap["fs"][melt], weights=w))]
+        history.append(row)
 
     def progress(t):
         if bar is not None:
@@ -212,6 +224,8 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
             "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.fluid_mass(),
             "stages": sim.stage_stats(), "solidification": sim.solidification_summary(),
             "fill": sim.fill_summary(), "outflow": sim.outflow_summary(),
+            "history": {"columns": ["t_s", "fill_fraction", "melt_T_mean_C", "melt_T_min_C",
+                                    "solid_fraction_mean"], "rows": history},
         })
         fm = sim.fill_map()
         tmp = out / "fill_map.tmp.npz"

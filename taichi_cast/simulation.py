@@ -1788,7 +1788,7 @@ class Simulation:
         per particle: H (J/kg),
         fs (solid fraction), t_frozen (when it became rigid, -1 if not), t_solid (when f_s reached
         1, -1 if not), cooling_rate (K/s) and thermal_gradient (K/m) at t_solid, and niyama =
-        G / sqrt(cooling rate) in (K s)^0.5 / m (NaN until solid; divide by sqrt(1000) for the
+        G / sqrt(cooling rate) in (K s)^0.5 / m (NaN until solid; divide by 1000 for the
         customary (K s)^0.5 / mm).
         """
         na = self.n_active          # particles not yet emitted by the inlet are left out

@@ -110,6 +110,21 @@ def test_quick_runs_a_case_coarse_and_short_with_every_output(tmp_path):
     assert m["frames"] >= 3 and m["fill"]["particles_emitted"] > 0
     assert (out / "fill_map.npz").is_file()
     assert len(list((out / "frames").glob("frame_*.npz"))) == m["frames"]
+    # every output, renders included: videos, result maps, history plot, ParaView series
+    for name in ("temperature.mp4", "fill.mp4", "result_maps.png", "history.png",
+                 "paraview/melt.pvd", "paraview/mould.pvd", "paraview/results.vtu",
+                 "summary.json"):
+        assert (out / name).is_file(), name
+    assert len(m["history"]["rows"]) == m["frames"]
+    # the fill-time map runs downhill from the pour: melt reached first near the inlet
+    from taichi_cast.results import particle_maps
+    maps = particle_maps(out)
+    inlet = np.asarray(resolved["inlet"]["centre"])
+    dist = np.linalg.norm(maps["x"] - inlet, axis=1)
+    ok = ~np.isnan(maps["fill_time"])
+    near = maps["fill_time"][ok][dist[ok] < np.percentile(dist[ok], 25)]
+    far = maps["fill_time"][ok][dist[ok] > np.percentile(dist[ok], 75)]
+    assert near.mean() < far.mean()
 
 
 def test_set_override_and_resolved_case(tmp_path):

@@ -1,0 +1,142 @@
+"""Foundry result maps and the history plot of a run, from its saved output (matplotlib).
+
+    OUTDIR/result_maps.png   fill time, temperature at the end of fill, local solidification time
+                             and Niyama on the melt (2D: the section itself; 3D: the particles within
+                             one spacing of the mid plane y = centre), the last region to freeze
+                             marked
+    OUTDIR/history.png       fill fraction and mean (and lowest) melt temperature against time
+
+Snapshots keep particles in their original order and a pour only appends, so particle i of one
+frame is particle i of every later frame: the temperature at the end of fill is read from the
+frame at the fill time by index.
+"""
+import json
+from pathlib import Path
+
+import numpy as np
+
+MELT_KINDS = (0, 2, 3)
+
+
+def _frame_at(frames, t):
+    best, best_dt = frames[0], 1e30
+    for f in frames:
+        with np.load(f) as z:
+            dt = abs(float(z["t"]) - t)
+        if dt < best_dt:
+            best, best_dt = f, dt
+    return best
+
+
+def particle_maps(run_dir) -> dict:
+    """Per melt particle of the last frame: position, fill time (its cell's first arrival),
+    temperature at the end of fill, local solidification time t_solid and Niyama."""
+    run_dir = Path(run_dir)
+    frames = sorted((run_dir / "frames").glob("frame_*.npz"))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with np.load(frames[-1]) as z:
+        last = {k: z[k] for k in z.files}
+    melt = np.isin(last["kind"], MELT_KINDS)
+    x = last["x"]
+    with np.load(run_dir / "fill_map.npz") as fm:
+        arrival, origin, dx = fm["arrival"], fm["origin"], float(fm["dx"])
+    idx = np.floor((x - origin) / dx).astype(int)
+    ok = np.all((idx >= 0) & (idx < np.asarray(arrival.shape)), axis=1)
+    fill_time = np.full(len(x), np.nan)
+    fill_time[ok] = arrival[tuple(idx[ok].T)]
+    fill_time[fill_time < 0] = np.nan
+    t_fill = summary.get("fill_time_s")
+    T_fill = np.full(len(x), np.nan)
+    if t_fill is not None:
+        with np.load(_frame_at(frames, t_fill)) as z:
+            n = len(z["T"])
+            T_fill[:n] = z["T"]
+    t_solid = np.where(last["t_solid"] >= 0, last["t_solid"], np.nan)
+    return {"x": x[melt], "fill_time": fill_time[melt], "T_end_of_fill": T_fill[melt],
+            "t_solid": t_solid[melt], "niyama": last["niyama"][melt] / 1000.0,   # (K s)^0.5/m -> (K s)^0.5/mm
+            "dx": dx, "t_fill": t_fill}
+
+
+def result_maps(run_dir, picture=None) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    maps = particle_maps(run_dir)
+    run = json.loads((run_dir / "run.json").read_text())
+    x = maps["x"]
+    dim = x.shape[1]
+    if dim == 3:
+        # a section: the particles within one spacing of the mid plane y = centre
+        yc = 0.5 * (x[:, 1].min() + x[:, 1].max())
+        sel = np.abs(x[:, 1] - yc) < maps["dx"]
+        px, pz = x[sel, 0], x[sel, 2]
+        where = f"section y = {yc * 1000:.1f} mm"
+    else:
+        sel = np.ones(len(x), bool)
+        px, pz = x[:, 0], x[:, 1]
+        where = "2D section"
+    panels = [("fill_time", "fill time (s)", "viridis"),
+              ("T_end_of_fill", "T at end of fill (°C)", "inferno"),
+              ("t_solid", "local solidification time (s)", "magma"),
+              ("niyama", "Niyama ((K s)^0.5 / mm)", "RdYlGn")]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
+    last = run.get("solidification", {}).get("last_to_freeze")
+    for ax, (key, label, cmap) in zip(axes.ravel(), panels):
+        v = maps[key][sel]
+        if np.all(np.isnan(v)):
+            ax.text(0.5, 0.5, f"{label}:\nnot available in this run", ha="center", va="center",
+                    transform=ax.transAxes)
+        else:
+            lo, hi = np.nanpercentile(v, [1, 99]) if key == "niyama" else (np.nanmin(v), np.nanmax(v))
+            sc = ax.scatter(px, pz, c=v, s=max(1.0, 3000.0 / max(len(px), 1) ** 0.5), cmap=cmap,
+                            vmin=lo, vmax=hi, linewidths=0)
+            fig.colorbar(sc, ax=ax, label=label, shrink=0.85)
+        if key == "t_solid" and last:
+            c = last["centroid_m"]
+            ax.plot(c[0], c[-1], "x", color="cyan", ms=10, mew=2)
+            ax.annotate("last to freeze", (c[0], c[-1]), color="cyan", xytext=(5, 5),
+                        textcoords="offset points", fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(label)
+    fig.suptitle(f"{run['case']}: result maps ({where})")
+    fig.tight_layout()
+    target = str(picture or run_dir / "result_maps.png")
+    fig.savefig(target, dpi=100)
+    plt.close(fig)
+    return target
+
+
+def history_plot(run_dir, picture=None) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    run = json.loads((run_dir / "run.json").read_text())
+    raw = run.get("history", {}).get("rows") or [[0, 0, None, None, None]]
+    rows = np.array([[np.nan if v is None else v for v in r] for r in raw], float)
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    t = rows[:, 0]
+    scale_ms = t.max() < 2.0
+    tt = t * 1000 if scale_ms else t
+    ax.plot(tt, rows[:, 1] * 100, color="tab:blue", label="fill fraction")
+    ax.plot(tt, rows[:, 4] * 100, color="tab:green", ls="--", label="solid fraction (mass)")
+    ax.set_xlabel("time (ms)" if scale_ms else "time (s)")
+    ax.set_ylabel("%")
+    ax.set_ylim(0, 105)
+    ax2 = ax.twinx()
+    ax2.plot(tt, rows[:, 2], color="tab:red", label="mean melt T")
+    ax2.plot(tt, rows[:, 3], color="tab:red", ls=":", label="lowest melt T")
+    ax2.set_ylabel("°C")
+    lines = ax.get_lines() + ax2.get_lines()
+    ax.legend(lines, [ln.get_label() for ln in lines], loc="center right", fontsize=8)
+    ax.set_title(f"{run['case']}: fill and melt temperature")
+    fig.tight_layout()
+    target = str(picture or run_dir / "history.png")
+    fig.savefig(target, dpi=100)
+    plt.close(fig)
+    return target
