@@ -1,6 +1,6 @@
 """Foundry result maps and the history plot of a run, from its saved output (matplotlib).
 
-    OUTDIR/result_maps.png   fill time, temperature at the end of fill, local solidification time
+    OUTDIR/result_maps.png   fill time, temperature at the end of fill, time to solid (t_solid)
                              and Niyama on the melt (2D: the section itself; 3D: the particles within
                              one spacing of the mid plane y = centre), the last region to freeze
                              marked
@@ -79,7 +79,7 @@ def result_maps(run_dir, picture=None) -> str:
         where = "2D section"
     panels = [("fill_time", "fill time (s)", "viridis"),
               ("T_end_of_fill", "T at end of fill (°C)", "inferno"),
-              ("t_solid", "local solidification time (s)", "magma"),
+              ("t_solid", "solid at (s, from the start)", "magma"),
               ("niyama", "Niyama ((K s)^0.5 / mm)", "RdYlGn")]
     fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
     last = run.get("solidification", {}).get("last_to_freeze")
