@@ -789,6 +789,7 @@ class Simulation:
         self.wall_top = 1e30
         self.top_face = 1e30
         self.top_open = False
+        self.rim_spill = False
         if not np.any(g != 0):
             return
         axis = int(np.argmax(np.abs(g)))
@@ -803,6 +804,16 @@ class Simulation:
                               + 0.5 * self.res.dx)
         self.top_open = (self.mould_sample is not None or dom.walls == "none"
                          or (dom.wall_faces is not None and face not in dom.wall_faces))
+        # an STL mould's pouring opening, widened by a spacing: melt above the mould's top and
+        # beside it has gone over the rim (it would run down the outside of the mould)
+        self.open_lo = ti.Vector([0.0] * self.dim, dt=ti.f32)
+        self.open_hi = ti.Vector([0.0] * self.dim, dt=ti.f32)
+        if self.mould_sample is not None and self.mould_sample.opening.any() and self.top_open:
+            op = self.mould_sample.points(self.mould_sample.opening)
+            pad = 1.0 * self.res.dx
+            self.open_lo = ti.Vector(list(op.min(axis=0) - pad), dt=ti.f32)
+            self.open_hi = ti.Vector(list(op.max(axis=0) + pad), dt=ti.f32)
+            self.rim_spill = True
 
     def _upload(self):
         init = self._init
@@ -1146,6 +1157,17 @@ class Simulation:
                     for d in ti.static(range(self.dim)):
                         if x[d] < self.dom_lo[d] or x[d] > self.dom_hi[d]:
                             out = 1
+                    if ti.static(self.rim_spill):
+                        # over the rim: above the mould's top, outside the pouring opening
+                        if gone == 0 and self.spill_sign * x[self.spill_axis] > self.wall_top:
+                            beside = 0
+                            for d in ti.static(range(self.dim)):
+                                if d != self.spill_axis:
+                                    if x[d] < self.open_lo[d] or x[d] > self.open_hi[d]:
+                                        beside = 1
+                            if beside:
+                                self._retire(i, self.n_outlets, v_new)
+                                gone = 1
                     if out and gone == 0:
                         spill = 0
                         if ti.static(self.spill_axis >= 0 and self.top_open):
@@ -1568,8 +1590,9 @@ class Simulation:
         plan = self.inlet
         if plan.stop == "time":
             # stop_time is when melt stops crossing the plane: the buffer behind it drains
-            # (layers - 1) spacings after the last layer enters
-            drain = (plan.layers - 1) * self.res.dx / max(self._speed_now, 1e-12)
+            # (layers - 1) spacings after the last layer enters; a shot's plunger simply stops
+            drain = (0.0 if plan.shot is not None else
+                     (plan.layers - 1) * self.res.dx / max(self._speed_now, 1e-12))
             stop = self.t >= plan.start + plan.stop_time - drain
         elif plan.stop == "mass":
             stop = (self.emitted + plan.points) * plan.particle_mass > plan.stop_mass * (1 + 1e-9)
