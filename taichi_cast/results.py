@@ -53,7 +53,8 @@ def particle_maps(run_dir) -> dict:
             T_fill[:n] = z["T"]
     t_solid = np.where(last["t_solid"] >= 0, last["t_solid"], np.nan)
     return {"x": x[melt], "fill_time": fill_time[melt], "T_end_of_fill": T_fill[melt],
-            "t_solid": t_solid[melt], "niyama": last["niyama"][melt] / 1000.0,   # (K s)^0.5/m -> (K s)^0.5/mm
+            # Niyama (K s)^0.5 / m -> the customary (K s)^0.5 / mm
+            "t_solid": t_solid[melt], "niyama": last["niyama"][melt] / 1000.0,
             "dx": dx, "t_fill": t_fill}
 
 
@@ -103,11 +104,7 @@ def result_maps(run_dir, picture=None) -> str:
         ax.set_yticks([])
         ax.set_title(label)
     fig.suptitle(f"{run['case']}: result maps ({where})")
-    fig.tight_layout()
-    target = str(picture or run_dir / "result_maps.png")
-    fig.savefig(target, dpi=100)
-    plt.close(fig)
-    return target
+    return _save(fig, picture or run_dir / "result_maps.png")
 
 
 def history_plot(run_dir, picture=None) -> str:
@@ -117,7 +114,7 @@ def history_plot(run_dir, picture=None) -> str:
 
     run_dir = Path(run_dir)
     run = json.loads((run_dir / "run.json").read_text())
-    raw = run.get("history", {}).get("rows") or [[0, 0, None, None, None]]
+    raw = run.get("history", {}).get("rows") or _history_from_frames(run_dir, run)
     rows = np.array([[np.nan if v is None else v for v in r] for r in raw], float)
     fig, ax = plt.subplots(figsize=(8, 4.2))
     t = rows[:, 0]
@@ -134,9 +131,35 @@ def history_plot(run_dir, picture=None) -> str:
     ax2.set_ylabel("°C")
     lines = ax.get_lines() + ax2.get_lines()
     ax.legend(lines, [ln.get_label() for ln in lines], loc="center right", fontsize=8)
+    t_fill = run.get("fill", {}).get("fill_time_s")
+    if t_fill and t.max() > 50 * t_fill:
+        # the fill and the solidification on one axis: linear through the fill, log after it
+        for a in (ax, ax2):
+            a.set_xscale("symlog", linthresh=t_fill * (1000 if scale_ms else 1))
     ax.set_title(f"{run['case']}: fill and melt temperature")
+    return _save(fig, picture or run_dir / "history.png")
+
+
+def _history_from_frames(run_dir: Path, run: dict) -> list:
+    """The history of a run written before run.json kept one: from its frames."""
+    fill = {round(t, 9): f for t, f in run.get("fill", {}).get("history", [])}
+    rows = []
+    for f in sorted((run_dir / "frames").glob("frame_*.npz")):
+        with np.load(f) as z:
+            t, kind, T, fs, m = float(z["t"]), z["kind"], z["T"], z["fs"], z["mass"]
+        melt = np.isin(kind, MELT_KINDS)
+        row = [t, fill.get(round(t, 9), np.nan), None, None, None]
+        if melt.any():
+            w = m[melt].astype(np.float64)
+            row[2:] = [float(np.average(T[melt], weights=w)), float(T[melt].min()),
+                       float(np.average(fs[melt], weights=w))]
+        rows.append(row)
+    return rows or [[0, 0, None, None, None]]
+
+
+def _save(fig, target) -> str:
+    import matplotlib.pyplot as plt
     fig.tight_layout()
-    target = str(picture or run_dir / "history.png")
-    fig.savefig(target, dpi=100)
+    fig.savefig(str(target), dpi=100)
     plt.close(fig)
-    return target
+    return str(target)
