@@ -371,13 +371,37 @@ class Render(_Strict):
     """Pictures and videos written at the end of `taichi-cast run` (taichi_cast/renderer.py)."""
     enabled: bool = Field(True, description="render when the run ends (--no-render skips it)")
     size: list[int] = Field([1280, 720], description="[width, height] in pixels, even")
-    camera: Literal["iso", "front", "side", "top"] = Field(
-        "iso", description="camera preset from the bounding box (2D: front, orthographic)")
+    camera: Literal["iso", "front", "side", "top", "custom"] = Field(
+        "iso", description="camera preset from the bounding box (2D: front, orthographic), or "
+                           "'custom' with eye / target / up / fov_deg")
+    eye: Optional[list[float]] = Field(None, description="custom camera position, m")
+    target: Optional[list[float]] = Field(None, description="custom camera look-at point, m")
+    up: list[float] = Field([0.0, 0.0, 1.0], description="custom camera up direction")
+    fov_deg: float = Field(35.0, gt=1.0, lt=170.0, description="custom camera field of view")
+    clip: Optional[list[list[float]]] = Field(
+        None, description="[[point], [normal]]: mould particles on the normal's side of this "
+                          "plane are not drawn (cuts the mould open); default: the automatic "
+                          "cutaway facing the camera")
     modes: list[Literal["temperature", "fill", "solid_fraction", "speed"]] = Field(
         ["temperature", "fill"], description="one video per colour mode")
     fps: float = Field(30.0, gt=0, le=240, description="video frames per second")
     png: bool = Field(True, description="also every frame as PNG")
     paraview: bool = Field(True, description="ParaView series (paraview/melt.pvd, mould.pvd)")
+
+    @model_validator(mode="after")
+    def _custom_camera(self) -> "Render":
+        if self.camera == "custom" and (self.eye is None or self.target is None):
+            raise ValueError("render.camera = 'custom' needs render.eye and render.target "
+                             "(m, 3 values each)")
+        for name in ("eye", "target", "up"):
+            v = getattr(self, name)
+            if v is not None and len(v) != 3:
+                raise ValueError(f"render.{name} has {len(v)} values; give x, y, z")
+        if self.clip is not None and (len(self.clip) != 2 or any(len(r) != 3 for r in self.clip)
+                                      or not any(self.clip[1])):
+            raise ValueError("render.clip is [[x, y, z], [nx, ny, nz]]: a point of the plane "
+                             "and a non-zero normal (m)")
+        return self
 
     @field_validator("size")
     @classmethod

@@ -279,6 +279,14 @@ def cutaway(points3: np.ndarray, kind: np.ndarray, camera: Camera, centre) -> np
     return ~((kind == WALL_KIND) & front)
 
 
+def clip_mould(points3: np.ndarray, kind: np.ndarray, point, normal) -> np.ndarray:
+    """Drop the mould on the normal's side of the plane through `point` (a user's clip)."""
+    normal = lift(np.asarray([normal], float))[0] if len(normal) == 2 else np.asarray(normal, float)
+    point = lift(np.asarray([point], float))[0] if len(point) == 2 else np.asarray(point, float)
+    side = (points3 - point) @ (normal / np.linalg.norm(normal)) > 0
+    return ~((kind == WALL_KIND) & side)
+
+
 def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: np.ndarray,
             label: str) -> np.ndarray:
     """Text in the top-left corner and a labelled colour bar on the right (Pillow)."""
@@ -338,10 +346,13 @@ class VideoWriter:
         self._writer.close()
 
 
-def render_run(run_dir, mode: str = "temperature", camera: str = "iso", size=(1280, 720),
-               fps: float = 30.0, png: bool = True, arch: str = "cpu", out_name=None) -> dict:
+def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720),
+               fps: float = 30.0, png: bool = True, arch: str = "cpu", out_name=None,
+               clip=None) -> dict:
     """Render the saved frames of a run folder into <run_dir>/<mode>.mp4 (and PNGs in
-    <run_dir>/png_<mode>/): the same pictures whether the run is live or long finished."""
+    <run_dir>/png_<mode>/): the same pictures whether the run is live or long finished.
+    camera: a preset name or a Camera; clip: [[point], [normal]], the mould on the normal's side
+    is not drawn (default in 3D: the cutaway facing the camera)."""
     import json
     import sys
     import time
@@ -368,7 +379,10 @@ def render_run(run_dir, mode: str = "temperature", camera: str = "iso", size=(12
     pts0 = lift(first["x"])
     lo, hi = pts0.min(axis=0), pts0.max(axis=0)
     w, h = size
-    cam = camera_preset(camera if dim == 3 else "front", lo, hi, w / h, dim)
+    if isinstance(camera, Camera):
+        cam = camera
+    else:
+        cam = camera_preset(camera if dim == 3 else "front", lo, hi, w / h, dim)
     n_max = max(len(dict(np.load(f))["kind"]) for f in (frames[0], frames[-1]))
     ren = Renderer(w, h, n_max, arch=arch)
     dx = float(case["sph"]["spacing"])
@@ -381,7 +395,11 @@ def render_run(run_dir, mode: str = "temperature", camera: str = "iso", size=(12
             snap = dict(np.load(f))
             pts = lift(snap["x"])
             keep, colours = particle_colours(snap, mode, scale, lut, fill_map)
-            if dim == 3:
+            if clip is not None:
+                cut = clip_mould(pts, snap["kind"], clip[0], clip[1])
+                colours = colours[cut[keep]]
+                keep &= cut
+            elif dim == 3:
                 cut = cutaway(pts, snap["kind"], cam, 0.5 * (lo + hi))
                 colours = colours[cut[keep]]
                 keep &= cut

@@ -114,9 +114,14 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
     r = case.render
     done = {"videos": {}, "paraview": None}
     t0 = time.perf_counter()
+    camera = r.camera
+    if camera == "custom":
+        from .renderer import Camera
+        camera = Camera(eye=tuple(r.eye), target=tuple(r.target), up=tuple(r.up),
+                        fov_deg=r.fov_deg)
     for mode in dict.fromkeys(r.modes):
-        info = render_run(out, mode, camera=r.camera, size=tuple(r.size), fps=r.fps, png=r.png,
-                          arch=arch)
+        info = render_run(out, mode, camera=camera, size=tuple(r.size), fps=r.fps, png=r.png,
+                          arch=arch, clip=r.clip)
         info["bytes"] = os.path.getsize(info["video"])
         done["videos"][mode] = info
         if not quiet:

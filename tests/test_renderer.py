@@ -126,3 +126,11 @@ def test_render_cli_checks_its_input(tmp_path):
     r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "render", str(tmp_path),
                         "--size", "641x360"], capture_output=True, text=True)
     assert r.returncode == 2 and "even sizes" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_clip_plane_removes_the_mould_on_its_side():
+    from taichi_cast.renderer import clip_mould
+    pts = np.array([[0.0, -0.1, 0.0], [0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
+    kind = np.array([1, 1, 0])                    # two mould particles, one melt
+    keep = clip_mould(pts, kind, [0.0, 0.0, 0.0], [0.0, -1.0, 0.0])
+    assert keep.tolist() == [False, True, True]   # the melt is never clipped
