@@ -5,6 +5,7 @@
                              one spacing of the mid plane y = centre), the last region to freeze
                              marked
     OUTDIR/history.png       fill fraction and mean (and lowest) melt temperature against time
+    OUTDIR/result_solidification_3d.png   3D runs: the melt by when it became solid, iso view
 
 Snapshots keep particles in their original order and a pour only appends, so particle i of one
 frame is particle i of every later frame: the temperature at the end of fill is read from the
@@ -105,6 +106,50 @@ def result_maps(run_dir, picture=None) -> str:
         ax.set_title(label)
     fig.suptitle(f"{run['case']}: result maps ({where})")
     return _save(fig, picture or run_dir / "result_maps.png")
+
+
+def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | None:
+    """3D runs: the melt coloured by when it became solid, iso view with the near half of the
+    mould cut away, the last region to freeze in the colour bar's bright end."""
+    from .renderer import (Renderer, camera_preset, colour_map, cutaway, lift, overlay)
+
+    run_dir = Path(run_dir)
+    frames = sorted((run_dir / "frames").glob("frame_*.npz"))
+    with np.load(frames[-1]) as z:
+        snap = {k: z[k] for k in z.files}
+    if snap["x"].shape[1] != 3:
+        return None
+    kind = snap["kind"]
+    melt = np.isin(kind, MELT_KINDS)
+    t_solid = np.where(snap["t_solid"] >= 0, snap["t_solid"], np.nan)
+    if not melt.any() or np.all(np.isnan(t_solid[melt])):
+        return None
+    pts = lift(snap["x"])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    w, h = size
+    cam = camera_preset("iso", lo, hi, w / h)
+    keep = (melt | (kind == 1)) & cutaway(pts, kind, cam, 0.5 * (lo + hi))
+    lut = colour_map("magma")
+    scale = (float(np.nanmin(t_solid[melt])), float(np.nanmax(t_solid[melt])))
+    t = np.clip((np.nan_to_num(t_solid, nan=scale[1]) - scale[0])
+                / max(scale[1] - scale[0], 1e-30), 0, 1)
+    cols = lut[(t * 255).astype(int)]
+    cols[kind == 1] = 0.62
+    case = json.loads((run_dir / "run.json").read_text())["case"]
+    ren = Renderer(w, h, int(keep.sum()), arch=arch)
+    with open(run_dir / "case.resolved.toml", "rb") as fh:
+        import sys
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # pragma: no cover
+            import tomli as tomllib
+        dx = float(tomllib.load(fh)["sph"]["spacing"])
+    img = ren.render(pts[keep], cols[keep], 0.5 * dx, cam)
+    img = overlay(img, [case, "solid at (s from the start)"], scale, lut, "t solid (s)")
+    import imageio.v2 as iio
+    target = str(picture or run_dir / "result_solidification_3d.png")
+    iio.imwrite(target, img)
+    return target
 
 
 def history_plot(run_dir, picture=None) -> str:

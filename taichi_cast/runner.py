@@ -127,8 +127,11 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
         if not quiet:
             print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
                   f"{info['ms_per_frame']:.0f} ms per frame", file=sys.stderr)
-    from .results import history_plot, result_maps
+    from .results import history_plot, result_maps, solidification_view
     done["pictures"] = [result_maps(out), history_plot(out)]
+    view = solidification_view(out, size=tuple(r.size), arch=arch)
+    if view:
+        done["pictures"].append(view)
     if r.paraview:
         from .paraview import export_run
         t1 = time.perf_counter()
