@@ -864,6 +864,7 @@ class Simulation:
         self.entrapment_peak = {"peak_volume_m3": 0.0, "peak_time_s": None,
                                 "peak_centroid_m": None, "peak_regions": []}
         self.entrapment_first = None
+        self._maps_cache = None
         code = self.cavity_mask.astype(np.int8)
         if self.mould_sample is not None:
             code[self.mould_sample.opening & self.cavity_mask] = 2
@@ -1876,7 +1877,10 @@ class Simulation:
 
     def _defect_maps(self, x, kind):
         """Lattice masks now: trapped air (empty cavity with no way to a vent) and unfilled
-        cavity (never reached by melt)."""
+        cavity (never reached by melt). Computed once per step (a frame's snapshot and the
+        entrapment watch both ask; the masks do not depend on the particles' order)."""
+        if self._maps_cache is not None and self._maps_cache[0] == self.steps:
+            return self._maps_cache[1]
         from . import defects
         origin = np.asarray(self.case.domain.lower, float)
         melt = defects.melt_cells(x[np.isin(kind, MELT_KINDS)], origin, self.res.dx,
@@ -1886,6 +1890,7 @@ class Simulation:
         trapped_ids = [k + 1 for k, r in enumerate(regions) if r["trapped"]]
         trapped = np.isin(labels, trapped_ids) if trapped_ids else np.zeros_like(melt)
         unfilled = self.cavity_mask & (self.arrival.to_numpy() < 0)
+        self._maps_cache = (self.steps, (regions, trapped, unfilled))
         return regions, trapped, unfilled
 
     def _defect_flags(self, x, kind) -> dict:
@@ -1936,14 +1941,12 @@ class Simulation:
         misrun_frac = 0.0
         front = 0
         for r in unfilled_regions:
-            c = np.floor((np.asarray(r["centroid_m"]) - origin) / dx).astype(int)
-            # the region's label: the label under one of its cells (its bbox's first cell that has it)
+            # the region's label: the most common label inside its box
             lo_c = np.floor((np.asarray(r["bbox_m"][0]) - origin) / dx).astype(int)
             hi_c = np.floor((np.asarray(r["bbox_m"][1]) - origin) / dx).astype(int) + 1
             box = lab2[tuple(slice(a, b) for a, b in zip(lo_c, hi_c))]
             ids, counts = np.unique(box[box > 0], return_counts=True)
             region_id = int(ids[np.argmax(counts)]) if len(ids) else 0
-            del c
             border = melt_now & defects.particle_flags(x, origin, dx, lab2 == region_id)
             share = float(np.mean(kind[border] == FROZEN)) if border.any() else 0.0
             r["frozen_border_share"] = share
