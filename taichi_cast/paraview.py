@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-MELT_KINDS = (0, 2, 3)
-WALL_KIND = 1
+from .kinds import MELT_KINDS, WALL
+
 SKIP = {"t", "x"}
 
 
@@ -67,7 +67,7 @@ def export_run(run_dir) -> dict:
             snap = {key: z[key] for key in z.files}
         t = float(snap["t"])
         for name, sel in (("melt", np.isin(snap["kind"], MELT_KINDS)),
-                          ("mould", snap["kind"] == WALL_KIND)):
+                          ("mould", snap["kind"] == WALL)):
             if not sel.any():
                 continue
             base = out / f"{name}_{k:05d}"

@@ -23,6 +23,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .kinds import MELT_KINDS, WALL
 
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 MAX_RADIUS_PX = 48            # a particle covers at most (2 x 48 + 1)^2 pixels: bounds the cost
@@ -192,8 +193,6 @@ class Renderer:
 
 # ---------------------------------------------------------------- colours, overlays, videos
 COLOR_MODES = ("temperature", "fill", "solid_fraction", "speed")
-MELT_KINDS = (0, 2, 3)         # liquid, frozen, inlet buffer (simulation.MELT_KINDS)
-WALL_KIND = 1
 MOULD_GREY = np.array([0.62, 0.63, 0.66], np.float32)
 CMAPS = {"temperature": "inferno", "fill": "viridis", "solid_fraction": "cividis",
          "speed": "plasma"}
@@ -241,7 +240,7 @@ def particle_colours(snap: dict, mode: str, scale: tuple[float, float], lut: np.
     """(mask of particles drawn, their colours): melt by the mode, the mould grey (by its own
     temperature in the temperature mode); what left the simulation is not drawn."""
     kind = snap["kind"]
-    draw = np.isin(kind, MELT_KINDS) | (kind == WALL_KIND)
+    draw = np.isin(kind, MELT_KINDS) | (kind == WALL)
     lo, hi = scale
     if mode == "temperature":
         value = snap["T"]
@@ -260,7 +259,7 @@ def particle_colours(snap: dict, mode: str, scale: tuple[float, float], lut: np.
         raise ValueError(f"colour mode '{mode}' is unknown: choose one of {', '.join(COLOR_MODES)}")
     t = np.clip((np.asarray(value, np.float32) - lo) / max(hi - lo, 1e-30), 0.0, 1.0)
     colours = lut[(t * 255).astype(int)]
-    wall = kind == WALL_KIND
+    wall = kind == WALL
     if mode == "temperature":
         # the mould by its temperature, paler, so the melt stands out
         colours[wall] = 0.55 * colours[wall] + 0.45 * MOULD_GREY
@@ -276,7 +275,7 @@ def cutaway(points3: np.ndarray, kind: np.ndarray, camera: Camera, centre) -> np
     normal = eye - np.asarray(centre, float)
     normal /= np.linalg.norm(normal)
     front = (points3 - np.asarray(centre)) @ normal > 0
-    return ~((kind == WALL_KIND) & front)
+    return ~((kind == WALL) & front)
 
 
 def clip_mould(points3: np.ndarray, kind: np.ndarray, point, normal) -> np.ndarray:
@@ -284,7 +283,7 @@ def clip_mould(points3: np.ndarray, kind: np.ndarray, point, normal) -> np.ndarr
     normal = lift(np.asarray([normal], float))[0] if len(normal) == 2 else np.asarray(normal, float)
     point = lift(np.asarray([point], float))[0] if len(point) == 2 else np.asarray(point, float)
     side = (points3 - point) @ (normal / np.linalg.norm(normal)) > 0
-    return ~((kind == WALL_KIND) & side)
+    return ~((kind == WALL) & side)
 
 
 def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: np.ndarray,
@@ -354,13 +353,10 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     camera: a preset name or a Camera; clip: [[point], [normal]], the mould on the normal's side
     is not drawn (default in 3D: the cutaway facing the camera)."""
     import json
-    import sys
     import time
     from pathlib import Path
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
+
+    from .case import tomllib
 
     run_dir = Path(run_dir)
     frames = sorted((run_dir / "frames").glob("frame_*.npz"))
@@ -383,7 +379,8 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
         cam = camera
     else:
         cam = camera_preset(camera if dim == 3 else "front", lo, hi, w / h, dim)
-    n_max = max(len(dict(np.load(f))["kind"]) for f in (frames[0], frames[-1]))
+    with np.load(frames[-1]) as z:
+        n_max = max(len(first["kind"]), len(z["kind"]))     # a pour only adds particles
     ren = Renderer(w, h, n_max, arch=arch)
     dx = float(case["sph"]["spacing"])
     name = out_name or mode

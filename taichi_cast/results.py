@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-MELT_KINDS = (0, 2, 3)
+from .kinds import MELT_KINDS, WALL
+
 
 
 def _frame_at(frames, t):
@@ -128,21 +129,17 @@ def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> 
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     w, h = size
     cam = camera_preset("iso", lo, hi, w / h)
-    keep = (melt | (kind == 1)) & cutaway(pts, kind, cam, 0.5 * (lo + hi))
+    keep = (melt | (kind == WALL)) & cutaway(pts, kind, cam, 0.5 * (lo + hi))
     lut = colour_map("magma")
     scale = (float(np.nanmin(t_solid[melt])), float(np.nanmax(t_solid[melt])))
     t = np.clip((np.nan_to_num(t_solid, nan=scale[1]) - scale[0])
                 / max(scale[1] - scale[0], 1e-30), 0, 1)
     cols = lut[(t * 255).astype(int)]
-    cols[kind == 1] = 0.62
+    cols[kind == WALL] = 0.62
     case = json.loads((run_dir / "run.json").read_text())["case"]
     ren = Renderer(w, h, int(keep.sum()), arch=arch)
+    from .case import tomllib
     with open(run_dir / "case.resolved.toml", "rb") as fh:
-        import sys
-        if sys.version_info >= (3, 11):
-            import tomllib
-        else:  # pragma: no cover
-            import tomli as tomllib
         dx = float(tomllib.load(fh)["sph"]["spacing"])
     img = ren.render(pts[keep], cols[keep], 0.5 * dx, cam)
     img = overlay(img, [case, "solid at (s from the start)"], scale, lut, "t solid (s)")
@@ -191,15 +188,22 @@ def _history_from_frames(run_dir: Path, run: dict) -> list:
     rows = []
     for f in sorted((run_dir / "frames").glob("frame_*.npz")):
         with np.load(f) as z:
-            t, kind, T, fs, m = float(z["t"]), z["kind"], z["T"], z["fs"], z["mass"]
-        melt = np.isin(kind, MELT_KINDS)
-        row = [t, fill.get(round(t, 9), np.nan), None, None, None]
-        if melt.any():
-            w = m[melt].astype(np.float64)
-            row[2:] = [float(np.average(T[melt], weights=w)), float(T[melt].min()),
-                       float(np.average(fs[melt], weights=w))]
-        rows.append(row)
+            snap = {k: z[k] for k in ("t", "kind", "T", "fs", "mass")}
+        t = float(snap["t"])
+        rows.append(history_row(snap, fill.get(round(t, 9), np.nan)))
     return rows or [[0, 0, None, None, None]]
+
+
+def history_row(snap: dict, fill_fraction: float) -> list:
+    """[t, fill fraction, melt T mean (mass-weighted), melt T min, solid fraction mean] of a
+    snapshot; None for the melt values while there is no melt yet."""
+    melt = np.isin(snap["kind"], MELT_KINDS)
+    row = [float(snap["t"]), fill_fraction, None, None, None]
+    if melt.any():
+        w = snap["mass"][melt].astype(np.float64)
+        row[2:] = [float(np.average(snap["T"][melt], weights=w)), float(snap["T"][melt].min()),
+                   float(np.average(snap["fs"][melt], weights=w))]
+    return row
 
 
 def _save(fig, target) -> str:

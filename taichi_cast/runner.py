@@ -30,6 +30,7 @@ import numpy as np
 from . import __version__
 from .case import Case, dump_case
 from .errors import InstabilityError, TaichiCastError
+from .results import history_row
 
 
 def _atomic_write_bytes(path: Path, data: bytes):
@@ -202,13 +203,7 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
         snap = s.snapshot()
         write_frame(frames_dir / f"frame_{k:05d}.npz", snap)
         manifest["frames"] = k + 1
-        melt = np.isin(snap["kind"], (0, 2, 3))
-        row = [float(snap["t"]), s.fill_fraction, None, None, None]   # None: no melt yet
-        if melt.any():
-            w = snap["mass"][melt].astype(np.float64)
-            row[2:] = [float(np.average(snap["T"][melt], weights=w)), float(snap["T"][melt].min()),
-                       float(np.average(snap["fs"][melt], weights=w))]
-        history.append(row)
+        history.append(history_row(snap, s.fill_fraction))
 
     def progress(t):
         if bar is not None:

@@ -114,17 +114,8 @@ from .materials import PhaseLaw, enthalpy, phase_law
 from .inflow import buffer_points, plan_inlet
 from .neighbours import NeighbourGrid
 from .sph_kernel import SUPPORT_FACTOR, dwdr_cubic, dwdr_numpy, w_cubic
-
-FLUID = 0
-WALL = 1
-FROZEN = 2             # melt that solidified in place: fixed, conducting, a wall for the liquid
-INLET = 3              # melt in the inlet buffer: moves at the prescribed speed, pushes the liquid
-POOL = 4               # not yet emitted (never inside the active range [0, n_active))
-VENTED = 5             # left through an outlet (vent, overflow exit): counted, out of play
-SPILLED = 6            # left over the top of the mould (a spill): counted, out of play
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool",
-              VENTED: "vented", SPILLED: "spilled"}
-MELT_KINDS = (FLUID, FROZEN, INLET)   # melt still in the simulation
+from .kinds import (FLUID, FROZEN, INLET, KIND_NAMES, MELT_KINDS, POOL,  # noqa: F401
+                    SPILLED, VENTED, WALL)
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
 KD_EXPONENT = 2.5 * KD_PACKING
 HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps

@@ -1,0 +1,13 @@
+"""Particle kind codes, shared by the simulation and everything that reads its snapshots
+(renderer, results, ParaView export) without importing the simulation."""
+
+FLUID = 0
+WALL = 1
+FROZEN = 2             # melt that solidified in place: fixed, conducting, a wall for the liquid
+INLET = 3              # melt in the inlet buffer: moves at the prescribed speed, pushes the liquid
+POOL = 4               # not yet emitted (never inside the active range [0, n_active))
+VENTED = 5             # left through an outlet (vent, overflow exit): counted, out of play
+SPILLED = 6            # left over the top of the mould (a spill): counted, out of play
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool",
+              VENTED: "vented", SPILLED: "spilled"}
+MELT_KINDS = (FLUID, FROZEN, INLET)   # melt still in the simulation
