@@ -748,18 +748,12 @@ class Simulation:
             sl[self.spill_axis] = -1 if self.spill_sign > 0 else 0
             mask[tuple(sl)] = True
         if self.case.mould_permeable():
-            # a sand mould breathes: cavity next to the mould wall is vented
+            # a sand mould breathes: cavity next to the mould wall is vented (beyond the lattice
+            # counts as wall: a box domain's cavity is the whole lattice)
             from scipy import ndimage
-            outside = ~self.cavity_mask
-            if self.mould_sample is None:
-                outside = np.pad(outside, 1, constant_values=True)
-                near = ndimage.binary_dilation(
-                    outside, ndimage.generate_binary_structure(mask.ndim, 1))
-                near = near[tuple(slice(1, -1) for _ in range(mask.ndim))]
-            else:
-                near = ndimage.binary_dilation(
-                    outside, ndimage.generate_binary_structure(mask.ndim, 1))
-            mask |= near
+            mask |= ndimage.binary_dilation(~self.cavity_mask,
+                                            ndimage.generate_binary_structure(mask.ndim, 1),
+                                            border_value=1)
         if self.case.outlet:
             idx = np.argwhere(self.cavity_mask)
             pts = lattice.lattice_to_points(self.case.domain.lower, self.res.dx, idx)
