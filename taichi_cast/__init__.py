@@ -14,11 +14,14 @@ def __getattr__(name):
     if name == "Simulation":
         from .simulation import Simulation
         return Simulation
+    if name == "sweep":
+        from .sweeps import sweep
+        return sweep
     if name == "run_case":
         from .runner import run_case
         return run_case
     raise AttributeError(name)
 
 
-__all__ = ["Case", "case_from_dict", "load_case", "Simulation", "run_case", "TaichiCastError",
-           "CaseError", "InstabilityError", "ResourceError", "__version__"]
+__all__ = ["Case", "case_from_dict", "load_case", "Simulation", "run_case", "sweep",
+           "TaichiCastError", "CaseError", "InstabilityError", "ResourceError", "__version__"]

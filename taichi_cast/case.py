@@ -688,17 +688,30 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     return key.split("."), value
 
 
+def set_key(data: dict, path: list[str], value: Any) -> dict:
+    """Set a dotted case key (['inlet', 'temperature'] or ['fluid[0]', 'temperature']) in the raw
+    case data, creating tables on the way."""
+    node = data
+    for part in path[:-1]:
+        if "[" in part and part.endswith("]"):
+            name, idx = part[:-1].split("[")
+            items = node.setdefault(name, [])
+            try:
+                node = items[int(idx)]
+            except (IndexError, ValueError):
+                raise CaseError(f"key '{'.'.join(path)}': '{name}' has {len(items)} entries, so "
+                                f"[{idx}] does not exist (counting starts at 0)") from None
+        else:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise CaseError(f"key '{'.'.join(path)}': '{part}' is a value, not a table")
+    node[path[-1]] = value
+    return data
+
+
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
     for item in overrides:
-        path, value = parse_override(item)
-        node = data
-        for part in path[:-1]:
-            if "[" in part and part.endswith("]"):
-                name, idx = part[:-1].split("[")
-                node = node.setdefault(name, [])[int(idx)]
-            else:
-                node = node.setdefault(part, {})
-        node[path[-1]] = value
+        set_key(data, *parse_override(item))
     return data
 
 
@@ -709,19 +722,24 @@ def case_from_dict(data: dict, source: str = "case") -> Case:
         raise CaseError(format_validation_error(err, source)) from None
 
 
-def load_case(path: str | Path, overrides: list[str] | None = None) -> Case:
-    """Read and validate a TOML case file; `overrides` are 'key.path=value' strings."""
+def read_case_data(path: str | Path) -> dict:
+    """The raw (unvalidated) data of a TOML case file, with clear errors for a missing file or
+    bad syntax."""
     p = Path(path)
     if not p.is_file():
         raise CaseError(f"case file '{p}' does not exist: give the path of a .toml case "
                         f"(bundled ones are in moulds/).")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise CaseError(f"{p}: TOML syntax error: {err}. Fix the file at that line and column.") from None
     except UnicodeDecodeError:
         raise CaseError(f"{p}: not a UTF-8 text file; a case is a TOML text file.") from None
-    apply_overrides(data, overrides or [])
+
+
+def case_from_file_data(data: dict, path: str | Path) -> Case:
+    """Validate the raw data of the case file at `path` (STL paths are relative to it)."""
+    p = Path(path)
     case = case_from_dict(data, str(p))
     if case.mould is not None and case.mould.stl is not None and \
             not Path(case.mould.stl).is_absolute():
@@ -729,6 +747,13 @@ def load_case(path: str | Path, overrides: list[str] | None = None) -> Case:
         # from any folder
         case.mould.stl = str((p.parent / case.mould.stl).resolve())
     return case
+
+
+def load_case(path: str | Path, overrides: list[str] | None = None) -> Case:
+    """Read and validate a TOML case file; `overrides` are 'key.path=value' strings."""
+    data = read_case_data(path)
+    apply_overrides(data, overrides or [])
+    return case_from_file_data(data, path)
 
 
 def dump_case(case: Case) -> str:

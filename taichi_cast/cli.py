@@ -1,4 +1,4 @@
-"""`taichi-cast` command line: run, mould, bench.
+"""`taichi-cast` command line: run, sweep, view, render, mould, bench.
 
 Every error a user can fix is printed as one paragraph and exits with code 2, never a traceback.
 """
@@ -85,6 +85,57 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
     v.add_argument("--no-video", action="store_true", help="no MP4/PNG (with --paraview)")
     v.add_argument("--arch", choices=ARCHES, default="cpu")
+
+    g = sub.add_parser("view", help="run a case live in a window (Taichi GGUI): play, orbit, "
+                                    "colour modes, clip plane, what-if sliders")
+    g.add_argument("case", help="case file (.toml)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a case key (repeatable)")
+    g.add_argument("--arch", choices=ARCHES, default="cpu")
+    g.add_argument("--size", default="1280x720", help="window WIDTHxHEIGHT in pixels")
+    g.add_argument("--quick", action="store_true", help="twice the spacing, as run --quick")
+    g.add_argument("--out", default=None,
+                   help="folder for screenshots and recordings (default renders/<case>_view)")
+    g.add_argument("--offscreen", action="store_true",
+                   help="no window: render --frames redraws off-screen (needs Vulkan, no display)")
+    g.add_argument("--frames", type=_positive_int, default=None,
+                   help="stop after this many redraws (with --offscreen: default 3)")
+    g.add_argument("--play", action="store_true", help="start playing at once")
+    g.add_argument("--screenshot", default=None, metavar="PNG",
+                   help="save the last window picture (panel included) to this file")
+
+    w = sub.add_parser("sweep", help="what-if: run a case with several parameter values and "
+                                     "compare (table + montage)")
+    w.add_argument("case", help="case file (.toml)")
+    w.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a case key or what-if name (melt.temperature, pour.velocity, "
+                        "pour.mass_flow_rate, pour.head, shot.speed) and its values; KEY=A:B:N "
+                        "gives N values from A to B; repeat for a grid of every combination")
+    w.add_argument("--zip", action="store_true",
+                   help="pair the --vary lists value by value instead of every combination")
+    w.add_argument("--variants", default=None, metavar="CSV",
+                   help="a list of variants instead: a CSV with a header of keys, a row each")
+    w.add_argument("--out", default=None, help="sweep folder (default renders/<case>_sweep)")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a case key in every variant (repeatable)")
+    w.add_argument("--quick", action="store_true", help="every variant as a --quick smoke run")
+    w.add_argument("--arch", choices=ARCHES, default="cpu")
+    w.add_argument("--jobs", type=_positive_int, default=None,
+                   help="variants at once on this machine (default: one per core)")
+    w.add_argument("--threads", type=_positive_int, default=None,
+                   help="CPU threads per variant (default cores / jobs; on Dask all the "
+                        "worker's)")
+    w.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the variants on this Dask cluster instead of locally (workers need "
+                        "taichi_cast installed and the same paths for the case's STL and --out)")
+    w.add_argument("--variant-timeout", type=_positive_float, default=None, metavar="S",
+                   help="mark a variant failed after this many seconds")
+    w.add_argument("--rerun", action="store_true",
+                   help="run every variant again, even those already completed in --out")
+    w.add_argument("--no-render", action="store_true",
+                   help="no videos per variant (the montage is still made)")
+    w.add_argument("--no-montage", action="store_true", help="no montage picture and video")
+    w.add_argument("--quiet", action="store_true")
 
     b = sub.add_parser("bench", help="particle-steps per second on a standard 3D dam break")
     b.add_argument("--particles", type=_positive_int, default=None,
@@ -198,16 +249,38 @@ def cmd_mould(args) -> int:
     return 0
 
 
-def cmd_render(args) -> int:
-    from .renderer import render_run
-
+def _size(text: str) -> tuple[int, int]:
     try:
-        w, h = (int(v) for v in args.size.lower().split("x"))
+        w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise TaichiCastError(f"--size '{args.size}' is not WIDTHxHEIGHT, e.g. 1280x720") from None
+        raise TaichiCastError(f"--size '{text}' is not WIDTHxHEIGHT, e.g. 1280x720") from None
     if w < 16 or h < 16 or w % 2 or h % 2:
         raise TaichiCastError(f"--size {w}x{h}: give even sizes of at least 16 (H.264 needs "
                               f"even sizes), e.g. 1280x720")
+    return w, h
+
+
+def cmd_view(args) -> int:
+    from .viewer import ViewerController, run_window, viewer_unavailable
+
+    size = _size(args.size)
+    why = viewer_unavailable(args.offscreen)
+    if why:                      # before building the case: say it at once
+        raise TaichiCastError(f"the viewer cannot open: {why}")
+    ctl = ViewerController(args.case, args.set, arch=args.arch, size=size, out=args.out,
+                           quick=args.quick)
+    ctl.playing = args.play
+    frames = args.frames if args.frames is not None else (3 if args.offscreen else None)
+    info = run_window(ctl, offscreen=args.offscreen, frames=frames, screenshot=args.screenshot)
+    print(f"{ctl.case.name}: {info['frames']} redraws, t = {ctl.sim.t:.4g} s, "
+          f"{ctl.sim.steps} steps" + (f"; {info['screenshot']}" if info["screenshot"] else ""))
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .renderer import render_run
+
+    w, h = _size(args.size)
     out = Path(args.outdir)
     if not (out / "frames").is_dir() or not (out / "run.json").is_file():
         raise TaichiCastError(f"'{out}' is not a run's output folder (no frames/ or run.json): "
@@ -222,6 +295,36 @@ def cmd_render(args) -> int:
         info = render_run(out, mode, camera=args.camera, size=(w, h), fps=args.fps,
                           png=not args.no_png, arch=args.arch)
         print(f"{info['video']}: {info['frames']} frames, {info['ms_per_frame']:.0f} ms per frame")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweeps import grid, parse_vary, read_variants, sweep
+
+    if args.variants and args.vary:
+        raise TaichiCastError("give either --vary (a grid) or --variants CSV (a list), not both")
+    if args.variants:
+        variants = read_variants(args.variants)
+    elif args.vary:
+        vary = {}
+        for item in args.vary:
+            key, values = parse_vary(item)
+            if key in vary:
+                raise TaichiCastError(f"--vary {key} is given twice: list all its values once, "
+                                      f"e.g. --vary {key}=A,B,C")
+            vary[key] = values
+        variants = grid(vary, paired=args.zip)
+    else:
+        raise TaichiCastError("a sweep needs --vary KEY=V1,V2,... (for example --vary "
+                              "melt.temperature=680,700,720) or --variants CSV")
+    res = sweep(args.case, variants=variants, out=args.out, sets=args.set, quick=args.quick,
+                arch=args.arch, jobs=args.jobs, threads=args.threads, scheduler=args.scheduler,
+                render=not args.no_render, montage=not args.no_montage, rerun=args.rerun,
+                timeout=args.variant_timeout,
+                log=None if args.quiet else (lambda msg: print(msg, file=sys.stderr)))
+    failed = [r for r in res.rows if not str(r.get("status") or "").startswith("completed")]
+    print(f"{res.csv}: {len(res.rows)} variants, {len(res.rows) - len(failed)} completed, "
+          f"{len(failed)} failed or invalid; {res.wall_s:.1f} s")
     return 0
 
 
@@ -251,7 +354,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould,
-                "render": cmd_render}[args.command](args)
+                "render": cmd_render, "sweep": cmd_sweep, "view": cmd_view}[args.command](args)
     except TaichiCastError as err:
         print(f"taichi-cast: error: {err}", file=sys.stderr)
         return err.exit_code

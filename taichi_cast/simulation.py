@@ -867,6 +867,7 @@ class Simulation:
         self.last_layer_depth = 0.0
         self.e_inflow = 0.0
         self.fill_history = []
+        self._begun = False
         self.fill_fraction = 0.0
         self.fill_time = None
         self.fill_reason = None
@@ -1696,32 +1697,51 @@ class Simulation:
         self._stage_clock_switch()
         self.wall_s += time.perf_counter() - start
 
+    def begin(self):
+        """Prepare t = 0 (the heat-only stage of an instant fill, the first fill and shot records);
+        done once, by run() or by a driver that steps frame by frame (the viewer)."""
+        if self._begun:
+            return
+        self._begun = True
+        if self.thermal_active and self.case.thermal.heat_only == "from_start":
+            self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
+        self.update_fill()
+        self._frame_records()
+
+    def _frame_records(self):
+        self.fill_history.append([self.t, self.fill_fraction])
+        self._record_shot()
+        self._watch_entrapment()
+
+    def done(self, end_time: float | None = None) -> bool:
+        end = self.case.end_time if end_time is None else end_time
+        return self.t >= end * (1 - 1e-12) or self.finished
+
+    def next_frame(self, end_time: float | None = None, fps: float | None = None, progress=None):
+        """Advance to the next output frame: 1/fps in the flow stage, output.heat_frame_interval
+        in the heat-only stage, never past end_time."""
+        self.begin()
+        end = self.case.end_time if end_time is None else end_time
+        fps = self.case.output.fps if fps is None else fps
+        if self.stage == "flow":
+            t_frame = (math.floor(self.t * fps + 1e-6) + 1) / fps
+        else:
+            t_frame = self.t + self.case.output.heat_frame_interval
+        self.advance_to(min(t_frame, end), progress=progress)
+        self._frame_records()
+
     def run(self, end_time: float | None = None, fps: float | None = None,
             on_frame: "Callable | None" = None,
             progress: "Callable | None" = None):
         """Run to end_time (or until all melt is solid, thermal.stop_when_solid), calling
         on_frame(sim, frame_index) at t = 0, every 1/fps in the flow stage and every
         output.heat_frame_interval in the heat-only stage."""
-        end = self.case.end_time if end_time is None else end_time
-        fps = self.case.output.fps if fps is None else fps
-        if self.thermal_active and self.case.thermal.heat_only == "from_start":
-            self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
-        self.update_fill()
-        self.fill_history.append([self.t, self.fill_fraction])
-        self._record_shot()
-        self._watch_entrapment()
+        self.begin()
         if on_frame:
             on_frame(self, 0)
         k = 0
-        while self.t < end * (1 - 1e-12) and not self.finished:
-            if self.stage == "flow":
-                t_frame = (math.floor(self.t * fps + 1e-6) + 1) / fps
-            else:
-                t_frame = self.t + self.case.output.heat_frame_interval
-            self.advance_to(min(t_frame, end), progress=progress)
-            self.fill_history.append([self.t, self.fill_fraction])
-            self._record_shot()
-            self._watch_entrapment()
+        while not self.done(end_time):
+            self.next_frame(end_time, fps, progress=progress)
             k += 1
             if progress:
                 progress(self.t)
