@@ -289,7 +289,7 @@ def _connect(scheduler: str):
         raise TaichiCastError("--scheduler needs dask.distributed: pip install "
                               "'dask[distributed]'") from None
     try:
-        return Client(scheduler, timeout="10s")
+        return Client(scheduler, timeout="5s")
     except (OSError, TimeoutError) as err:
         raise TaichiCastError(
             f"cannot reach the Dask scheduler at '{scheduler}' ({err}). Start one with "
@@ -328,6 +328,10 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
     planned = plan(case_path, changes, out, sets, quick, arch, render)
     invalid = [v for v in planned if v.error]
     if len(invalid) == len(planned):
+        errors = list(dict.fromkeys(v.error for v in invalid))
+        if len(errors) == 1:
+            raise TaichiCastError(f"no variant of the sweep is a valid case; all "
+                                  f"{len(invalid)} fail the same way: {errors[0]}")
         raise TaichiCastError("no variant of the sweep is a valid case:\n" + "\n".join(
             f"  {v.folder.name}: {v.error}" for v in invalid[:3]))
     rows: dict[int, dict] = {}

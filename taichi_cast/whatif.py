@@ -48,6 +48,13 @@ def _number(key: str, value: Any) -> float:
 def apply_change(data: dict, key: str, value: Any) -> dict:
     """Set `key` (a dotted case key or one of ALIASES) to `value` in the raw case data; returns
     the data (changed in place)."""
+    if key.split(".")[0] in ("melt", "pour", "shot") and key not in ALIASES:
+        import difflib
+        near = difflib.get_close_matches(key, list(ALIASES), n=1, cutoff=0.6)
+        raise CaseError(f"'{key}' is not a what-if name" + (f": did you mean '{near[0]}'?"
+                                                           if near else "") +
+                        f" The names are {', '.join(ALIASES)}; any case key works too "
+                        f"(e.g. mould.temperature, inlet.temperature)")
     if key == "melt.temperature":
         v = _number(key, value)
         touched = 0
@@ -63,9 +70,6 @@ def apply_change(data: dict, key: str, value: Any) -> dict:
         return data
     if key.startswith("pour."):
         name = key[len("pour."):]
-        if name not in _POUR_KEYS:
-            raise CaseError(f"'{key}' is not a what-if parameter: the pour is set by "
-                            f"{', '.join('pour.' + k for k in _POUR_KEYS)}")
         inlet = _inlet(data, key)
         if inlet.get("shot") is not None:
             raise CaseError(f"'{key}': this inlet is a die-casting shot; vary 'shot.speed' "
