@@ -868,6 +868,7 @@ class Simulation:
         self.e_inflow = 0.0
         self.fill_history = []
         self._begun = False
+        self._frame_target = None       # the frame next_frame is on its way to
         self.fill_fraction = 0.0
         self.fill_time = None
         self.fill_reason = None
@@ -1669,13 +1670,18 @@ class Simulation:
     def pouring_active(self) -> bool:
         return self.inlet is not None and not self.pour_done
 
-    def advance_to(self, t_target: float, check_every: int = 25, progress=None):
+    def advance_to(self, t_target: float, check_every: int = 25, progress=None,
+                   wall_budget: float | None = None):
+        """Step until t_target (or the run is finished); with wall_budget (s), stop sooner once
+        that much wall time has gone (an interactive driver calls again)."""
         start = time.perf_counter()
         if self._stage_started is None:
             self._stage_clock_switch()
         k = 0
         mft = self.case.thermal.max_flow_time if self.thermal_active else None
         while self.t < t_target * (1 - 1e-12) and not self.finished:
+            if wall_budget is not None and k and time.perf_counter() - start > wall_budget:
+                break
             switch_due = (mft is not None and self.stage == "flow"
                           and self.case.thermal.heat_only != "never")
             # the flow stage ends exactly at max_flow_time
@@ -1717,18 +1723,26 @@ class Simulation:
         end = self.case.end_time if end_time is None else end_time
         return self.t >= end * (1 - 1e-12) or self.finished
 
-    def next_frame(self, end_time: float | None = None, fps: float | None = None, progress=None):
+    def next_frame(self, end_time: float | None = None, fps: float | None = None, progress=None,
+                   wall_budget: float | None = None) -> bool:
         """Advance to the next output frame: 1/fps in the flow stage, output.heat_frame_interval
-        in the heat-only stage, never past end_time."""
+        in the heat-only stage, never past end_time. Returns False when wall_budget (s) ran out
+        before the frame was reached (the next call goes on to the same frame)."""
         self.begin()
-        end = self.case.end_time if end_time is None else end_time
-        fps = self.case.output.fps if fps is None else fps
-        if self.stage == "flow":
-            t_frame = (math.floor(self.t * fps + 1e-6) + 1) / fps
-        else:
-            t_frame = self.t + self.case.output.heat_frame_interval
-        self.advance_to(min(t_frame, end), progress=progress)
+        if self._frame_target is None:
+            end = self.case.end_time if end_time is None else end_time
+            fps = self.case.output.fps if fps is None else fps
+            if self.stage == "flow":
+                t_frame = (math.floor(self.t * fps + 1e-6) + 1) / fps
+            else:
+                t_frame = self.t + self.case.output.heat_frame_interval
+            self._frame_target = min(t_frame, end)
+        self.advance_to(self._frame_target, progress=progress, wall_budget=wall_budget)
+        if self.t < self._frame_target * (1 - 1e-12) and not self.finished:
+            return False
+        self._frame_target = None
         self._frame_records()
+        return True
 
     def run(self, end_time: float | None = None, fps: float | None = None,
             on_frame: "Callable | None" = None,

@@ -89,6 +89,7 @@ class ViewerController:
         self.quit = False
         self.message = ""
         self.steps_per_s = 0.0
+        self.frame_budget_s: float | None = 0.1   # wall time per redraw while playing
         self._renderer = None
         self._image = None
         self.sim = None
@@ -146,7 +147,8 @@ class ViewerController:
     def tick(self):
         """One redraw: while playing, advance to the next output frame; then draw."""
         if self.playing and not self.sim.done():
-            self._advance(lambda: self.sim.next_frame())
+            # a redraw at least every frame_budget_s: a big case takes several to reach a frame
+            self._advance(lambda: self.sim.next_frame(wall_budget=self.frame_budget_s))
             if self.sim.done():
                 self.playing = False
                 self.message = "the run has ended (r restarts)"

@@ -32,6 +32,7 @@ def test_sliders_follow_what_the_case_sets():
 
 def test_controller_play_step_modes_sliders_restart_record(tmp_path):
     ctl = ViewerController(TINY, size=(320, 180), out=tmp_path)
+    ctl.frame_budget_s = None          # each tick a whole frame, however busy the machine
     sim0 = ctl.sim
     assert ctl.sim.t == 0.0 and not ctl.playing
     img0 = ctl.tick()                                   # paused: nothing moves
@@ -169,3 +170,16 @@ def test_one_offscreen_ggui_frame(tmp_path):
     assert img.shape[:2] == (180, 320)
     # the hot melt shows: pixels far brighter than the background
     assert img[..., :3].max() > 200 and img[..., :3].std() > 10
+
+
+def test_frames_in_pieces_land_on_the_same_frame_times():
+    """next_frame with a wall budget stops early and the next call goes on to the same frame: the
+    viewer stays responsive on big cases and its frames are the run's frames."""
+    from taichi_cast.simulation import Simulation
+    sim = Simulation(load_case(TINY))
+    calls = 0
+    while not sim.next_frame(wall_budget=0.0):       # one step per call
+        calls += 1
+        assert sim.t < 0.25
+    assert calls > 5 and sim.t == pytest.approx(0.25)
+    assert [round(t, 9) for t, _ in sim.fill_history] == [0.0, 0.25]
