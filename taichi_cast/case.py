@@ -27,8 +27,24 @@ SCHEMA_VERSION = 1
 FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 
 
+def _non_finite(v) -> bool:
+    if isinstance(v, float):
+        return not math.isfinite(v)
+    if isinstance(v, (list, tuple)):
+        return any(_non_finite(x) for x in v)
+    return False
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", populate_by_name=True, validate_assignment=True)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _finite(cls, v):
+        # TOML has nan and inf; no quantity of a case may be either
+        if _non_finite(v):
+            raise ValueError("must be a finite number (nan and inf are not quantities)")
+        return v
 
 
 class Domain(_Strict):
@@ -365,6 +381,10 @@ class Output(_Strict):
     fps: float = Field(50.0, gt=0, le=100000, description="snapshot frames per simulated second")
     heat_frame_interval: float = Field(
         1.0, gt=0, description="simulated seconds between frames in the heat-only stage")
+    checkpoint_interval: Optional[float] = Field(
+        None, gt=0, description="simulated seconds between checkpoints (taken at frames)")
+    checkpoint_wall_interval: float = Field(
+        120.0, gt=0, description="wall-clock seconds between checkpoints (taken at frames)")
 
 
 class Render(_Strict):

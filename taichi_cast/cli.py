@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import TaichiCastError
+from .errors import RunInterrupted, TaichiCastError
 from .runtime import ARCHES
 
 
@@ -54,6 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                           "cached sample exists")
     r.add_argument("--no-render", action="store_true",
                    help="skip the [render] videos, PNGs and ParaView series at the end")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (it is refused otherwise)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its newest valid checkpoint (same case "
+                        "and options)")
 
     m = sub.add_parser("mould", help="check an STL mould and sample it into particles")
     m.add_argument("stl", help="STL file (ASCII or binary)")
@@ -163,8 +168,23 @@ def cmd_run(args) -> int:
         from .runner import quick_case
         case = quick_case(case)
     out = Path(args.out) if args.out else Path("renders") / case.name
+    if args.resume and args.overwrite:
+        raise TaichiCastError("--resume continues the run in --out and --overwrite replaces it: "
+                              "give one of them")
+    import shlex
+    again = ["taichi-cast", "run", args.case, "--out", str(out), "--resume"]
+    for item in args.set:
+        again += ["--set", item]
+    if args.quick:
+        again.append("--quick")
+    if args.end_time is not None:
+        again += ["--end-time", repr(args.end_time)]
+    if args.arch != "cpu":
+        again += ["--arch", args.arch]
     m = run_case(case, out, arch=args.arch, end_time=args.end_time, quiet=args.quiet,
-                 mould_cache=not args.no_cache, render=not args.no_render)
+                 mould_cache=not args.no_cache, render=not args.no_render,
+                 overwrite=args.overwrite, resume=args.resume,
+                 resume_hint=" ".join(shlex.quote(a) for a in again))
     if not args.quiet:
         print(f"{case.name}: {m['steps']} steps to t = {m['simulated_time']:.4g} s, "
               f"{m['particles']['total']} particles, {m['wall_s']:.1f} s; "
@@ -355,6 +375,9 @@ def main(argv=None) -> int:
     try:
         return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould,
                 "render": cmd_render, "sweep": cmd_sweep, "view": cmd_view}[args.command](args)
+    except RunInterrupted as err:
+        print(f"taichi-cast: {err}", file=sys.stderr)
+        return err.exit_code
     except TaichiCastError as err:
         print(f"taichi-cast: error: {err}", file=sys.stderr)
         return err.exit_code

@@ -22,3 +22,12 @@ class ResourceError(TaichiCastError):
 
 class InstabilityError(TaichiCastError):
     """The run went unstable; the message diagnoses why and what was kept."""
+
+
+class RunInterrupted(TaichiCastError):
+    """SIGINT / SIGTERM: the run stopped at a frame, checkpointed, its outputs closed; the
+    message says how to resume. Exit code 128 + the signal number, as shells expect."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.exit_code = 128 + signum

@@ -1746,14 +1746,18 @@ class Simulation:
 
     def run(self, end_time: float | None = None, fps: float | None = None,
             on_frame: "Callable | None" = None,
-            progress: "Callable | None" = None):
+            progress: "Callable | None" = None, resume_frame: int | None = None):
         """Run to end_time (or until all melt is solid, thermal.stop_when_solid), calling
         on_frame(sim, frame_index) at t = 0, every 1/fps in the flow stage and every
-        output.heat_frame_interval in the heat-only stage."""
-        self.begin()
-        if on_frame:
-            on_frame(self, 0)
-        k = 0
+        output.heat_frame_interval in the heat-only stage. resume_frame: the state is that of
+        frame k restored from a checkpoint; go on from there (frame k is not called again)."""
+        if resume_frame is None:
+            self.begin()
+            if on_frame:
+                on_frame(self, 0)
+            k = 0
+        else:
+            k = resume_frame
         while not self.done(end_time):
             self.next_frame(end_time, fps, progress=progress)
             k += 1

@@ -210,7 +210,7 @@ def run_variant(spec: dict) -> dict:
     for stale in ("summary.json", "variant.json"):
         (folder / stale).unlink(missing_ok=True)
     cmd = [sys.executable, "-m", "taichi_cast.cli", "run", str(case_file), "--out", str(folder),
-           "--quiet", "--arch", spec.get("arch", "cpu")]
+           "--quiet", "--overwrite", "--arch", spec.get("arch", "cpu")]
     if spec.get("quick"):
         cmd.append("--quick")
     if not spec.get("render", True):

@@ -1,0 +1,185 @@
+"""Reliability: a run killed with SIGKILL resumes from its checkpoint to the very frames of an
+uninterrupted run (with the pour going on across the kill), a damaged checkpoint is skipped,
+SIGINT stops at a frame with playable videos and a resumable checkpoint, an existing output
+folder is not clobbered, a full disk ends the run cleanly, and the manifest records what
+reproduces a run."""
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_cast import checkpoint
+from taichi_cast.case import load_case
+from taichi_cast.errors import TaichiCastError
+
+HERE = Path(__file__).parent
+POUR = HERE / "cases" / "tiny_pour_2d.toml"
+COOL = HERE / "cases" / "tiny_cooling_2d.toml"
+# the pour to 0.08 s: 9 frames, a checkpoint at each
+QUICK = ["--set", "end_time=0.08"]
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "taichi_cast.cli", *args], capture_output=True,
+                          text=True, timeout=300, **kw)
+
+
+def _start(out: Path, *extra):
+    return subprocess.Popen([sys.executable, "-m", "taichi_cast.cli", "run", str(POUR), "--out",
+                             str(out), "--quiet", *QUICK, *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(path: Path, proc, timeout=120):
+    t0 = time.time()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()[1]
+        assert time.time() - t0 < timeout, f"{path} never appeared"
+        time.sleep(0.02)
+
+
+def _frames(out: Path):
+    return sorted((out / "frames").glob("frame_*.npz"))
+
+
+def _same_frames(a: Path, b: Path):
+    fa, fb = _frames(a), _frames(b)
+    assert [f.name for f in fa] == [f.name for f in fb]
+    for x, y in zip(fa, fb):
+        with np.load(x) as A, np.load(y) as B:
+            assert A.files == B.files
+            for k in A.files:
+                assert np.array_equal(A[k], B[k], equal_nan=True), (x.name, k)
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
+    whole = tmp_path / "whole"
+    r = _cli("run", str(POUR), "--out", str(whole), "--quiet", "--no-render", *QUICK)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((whole / "run.json").read_text())
+    assert m["frames"] == 9 and m["fill"]["particles_emitted"] > 0
+    # the manifest records what reproduces the run
+    import hashlib
+
+    from taichi_cast.case import dump_case
+    case = load_case(POUR, ["end_time=0.08"])
+    assert m["case_sha256"] == hashlib.sha256(dump_case(case).encode()).hexdigest()
+    assert m["arch"] == "cpu" and m["versions"]["taichi"].startswith("1.7")
+    assert "seed" in m and m["random_numbers"] == "none drawn"
+
+    cut = tmp_path / "cut"
+    proc = _start(cut, "--no-render")
+    _wait_for(cut / "frames" / "frame_00005.npz", proc)
+    proc.kill()                                       # SIGKILL: no chance to tidy up
+    proc.communicate()
+    kept = checkpoint.checkpoints(cut / "checkpoints")
+    assert kept and len(kept) <= 2                    # the last two are kept
+    # the newest checkpoint is damaged (cut short, as by a crash while it was written):
+    # it is detected and the one before is used; at most one interval more is recomputed
+    newest = kept[-1]
+    if len(kept) == 2:
+        data = newest.read_bytes()
+        newest.write_bytes(data[: len(data) // 2])
+        assert checkpoint.read(newest) is None
+    # a resumed run must be asked for: the folder is not clobbered by accident
+    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", *QUICK)
+    assert r.returncode == 2 and "already holds a run" in r.stderr and "--resume" in r.stderr
+    # nor resumed with another case
+    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume",
+             "--set", "end_time=0.09")
+    assert r.returncode == 2 and "case differs" in r.stderr
+    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((cut / "run.json").read_text())
+    assert m["status"] == "completed" and m["resumed"]["frame"] >= 3
+    assert m["resumed"]["t"] > 0.02                   # the pour was under way
+    if len(kept) == 2:
+        assert m["resumed"]["skipped_damaged"] == [str(newest)]
+    assert len(m["history"]["rows"]) == 9
+    _same_frames(whole, cut)
+
+
+def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
+    out = tmp_path / "int"
+    proc = _start(out)
+    _wait_for(out / "frames" / "frame_00003.npz", proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "Resume with: taichi-cast run" in err and "--resume" in err
+    m = json.loads((out / "run.json").read_text())
+    s = json.loads((out / "summary.json").read_text())
+    assert m["status"] == "interrupted" and s["status"] == "interrupted"
+    assert m["checkpoints"] and m["frames"] == len(_frames(out)) < 9
+    import imageio.v2 as iio
+    assert iio.get_reader(out / "temperature.mp4").count_frames() == m["frames"]
+    # the resume line works as printed
+    line = err[err.index("Resume with: ") + len("Resume with: "):].strip().split()
+    assert line[:2] == ["taichi-cast", "run"]
+    r = _cli(*line[1:], "--quiet")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "run.json").read_text())
+    assert m["status"] == "completed" and m["frames"] == 9
+    assert iio.get_reader(out / "temperature.mp4").count_frames() == 9
+
+
+def test_overwrite_replaces_and_refusal_keeps(tmp_path):
+    out = tmp_path / "o"
+    args = ["run", str(COOL), "--out", str(out), "--quiet", "--end-time", "0.5"]
+    assert _cli(*args).returncode == 0
+    first = (out / "run.json").read_text()
+    r = _cli(*args)
+    assert r.returncode == 2 and "--overwrite" in r.stderr
+    assert (out / "run.json").read_text() == first    # untouched
+    (out / "notes.txt").write_text("mine")
+    r = _cli(*args, "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert (out / "notes.txt").read_text() == "mine"  # only the run's own files are replaced
+    r = _cli(*args, "--resume", "--overwrite")
+    assert r.returncode == 2 and "one of them" in r.stderr
+    r = _cli("run", str(COOL), "--out", str(tmp_path / "new"), "--resume")
+    assert r.returncode == 2 and "no valid checkpoint" in r.stderr
+
+
+def test_disk_full_ends_cleanly_with_what_was_written(tmp_path, monkeypatch):
+    from taichi_cast import runner
+    real = runner.write_frame
+    calls = {"n": 0}
+
+    def failing(path, snap):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        real(path, snap)
+
+    monkeypatch.setattr(runner, "write_frame", failing)
+    out = tmp_path / "full"
+    with pytest.raises(TaichiCastError, match="disk .* is full.*--resume"):
+        runner.run_case(load_case(COOL), out, quiet=True, render=False)
+    m = json.loads((out / "run.json").read_text())     # complete, readable
+    assert m["status"] == "failed (disk)" and m["frames"] == 2
+    for f in _frames(out):
+        with np.load(f) as z:
+            assert len(z["x"]) > 0
+    assert not list((out / "frames").glob("*.tmp*"))
+
+
+def test_checkpoint_file_round_trip_and_damage(tmp_path):
+    p = tmp_path / "checkpoint_00001.ckpt"
+    checkpoint.write(p, {"format": checkpoint.FORMAT, "a": np.arange(5)})
+    assert np.array_equal(checkpoint.read(p)["a"], np.arange(5))
+    raw = bytearray(p.read_bytes())
+    raw[-1] ^= 0xFF                                   # one flipped byte
+    p.write_bytes(bytes(raw))
+    assert checkpoint.read(p) is None
+    (tmp_path / "checkpoint_00002.ckpt").write_bytes(b"not a checkpoint")
+    assert checkpoint.read(tmp_path / "checkpoint_00002.ckpt") is None
+    assert checkpoint.latest(tmp_path) is None
