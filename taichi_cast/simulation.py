@@ -691,6 +691,8 @@ class Simulation:
         self.dt_field = ti.field(ti.f64, shape=())
         self.a_max = ti.field(ti.f32, shape=())
         self.v_max = ti.field(ti.f32, shape=())
+        self.dt_free_min = ti.field(ti.f64, shape=())   # smallest dt before frame clamping
+        self.dt_free_min[None] = 1e30
         self.nan_count = ti.field(ti.i32, shape=())
         self.escaped = ti.field(ti.i32, shape=())
         self.escaped_example = ti.field(ti.i32, shape=())
@@ -1071,6 +1073,7 @@ class Simulation:
             dt = ti.min(dt, 0.25 * ti.sqrt(h0 / self.a_max[None]))                # force limit
         dt = ti.min(dt, self.dt_visc)                                            # viscous limit
         dt = ti.min(dt, self.dt_heat)                                            # diffusion limit
+        ti.atomic_min(self.dt_free_min[None], dt)         # the watchdog's time-step collapse
         remaining = t_target - self.t_field[None]
         if remaining < dt:
             dt = remaining
@@ -1794,6 +1797,26 @@ class Simulation:
                    if self.case.domain.walls == "box" or self.mould_sample is not None else
                    "domain.walls = 'none' leaves the box open: enlarge the domain or use walls = 'box'.")
                 + " Frames written so far are kept.")
+        v_top = float(self.v_max[None])
+        if self.stage == "flow" and v_top > 0.5 * self.sound_speed:
+            raise InstabilityError(
+                f"the melt moves at {v_top:.3g} m/s {where}, more than half the sound speed "
+                f"(c = {self.sound_speed:.3g} m/s): weak compressibility holds only below c / 10, "
+                f"so energy is blowing up or the flow is far faster than the case expects. Set "
+                f"sph.max_expected_speed to the real pour or gate speed (now "
+                f"{self.res.max_expected_speed:.3g} m/s; or sph.sound_speed to 10 x it), or "
+                f"lower sph.cfl (now {self.case.sph.cfl}). Frames written so far are kept.")
+        dt_min = float(self.dt_free_min[None])
+        self.dt_free_min[None] = 1e30
+        dt_sound = self.dt_cfl_c / self.sound_speed
+        if self.stage == "flow" and dt_min < 0.01 * min(dt_sound, self.dt_visc, self.dt_heat):
+            raise InstabilityError(
+                f"the time step collapsed to {dt_min:.3g} s {where}, "
+                f"{min(dt_sound, self.dt_visc, self.dt_heat) / dt_min:.0f} x below its usual "
+                f"limit: accelerations near {float(self.a_max[None]):.3g} m/s2 mean particles are "
+                f"pressed into each other. Likely causes: an inlet overlapping walls or another "
+                f"block, a spacing too coarse for a thin section (under 3 particles across: lower "
+                f"sph.spacing), or too few wall layers. Frames written so far are kept.")
         if dev > 0.2:
             raise InstabilityError(
                 f"the density of the liquid is {dev * 100:.0f} % away from its reference {where}; "

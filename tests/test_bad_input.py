@@ -144,6 +144,11 @@ def test_unstable_run_stops_with_diagnosis_and_keeps_frames(tmp_path):
     assert manifest["status"] == "unstable"
     assert "less than 10 x" in r.stderr and manifest["warnings"]
     assert len(list((out / "frames").glob("frame_*.npz"))) >= 1
+    # the diagnostic frame: the state where it went wrong, the suspects marked and drawn
+    import numpy as np
+    with np.load(out / "diagnostic.npz") as d:
+        assert d["suspect"].any() and len(d["suspect"]) == len(d["kind"])
+    assert (out / "diagnostic.png").stat().st_size > 1000
 
 
 def test_missing_gpu_backend_is_a_clear_error(tmp_path):

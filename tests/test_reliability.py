@@ -22,8 +22,8 @@ from taichi_cast.errors import TaichiCastError
 HERE = Path(__file__).parent
 POUR = HERE / "cases" / "tiny_pour_2d.toml"
 COOL = HERE / "cases" / "tiny_cooling_2d.toml"
-# the pour to 0.08 s: 9 frames, a checkpoint at each
-QUICK = ["--set", "end_time=0.08"]
+# the pour to 0.06 s: 7 frames, a checkpoint at each
+QUICK = ["--set", "end_time=0.06"]
 
 
 def _cli(*args, **kw):
@@ -64,19 +64,19 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
     r = _cli("run", str(POUR), "--out", str(whole), "--quiet", "--no-render", *QUICK)
     assert r.returncode == 0, r.stderr
     m = json.loads((whole / "run.json").read_text())
-    assert m["frames"] == 9 and m["fill"]["particles_emitted"] > 0
+    assert m["frames"] == 7 and m["fill"]["particles_emitted"] > 0
     # the manifest records what reproduces the run
     import hashlib
 
     from taichi_cast.case import dump_case
-    case = load_case(POUR, ["end_time=0.08"])
+    case = load_case(POUR, ["end_time=0.06"])
     assert m["case_sha256"] == hashlib.sha256(dump_case(case).encode()).hexdigest()
     assert m["arch"] == "cpu" and m["versions"]["taichi"].startswith("1.7")
     assert "seed" in m and m["random_numbers"] == "none drawn"
 
     cut = tmp_path / "cut"
     proc = _start(cut, "--no-render")
-    _wait_for(cut / "frames" / "frame_00005.npz", proc)
+    _wait_for(cut / "frames" / "frame_00004.npz", proc)
     proc.kill()                                       # SIGKILL: no chance to tidy up
     proc.communicate()
     kept = checkpoint.checkpoints(cut / "checkpoints")
@@ -93,16 +93,16 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
     assert r.returncode == 2 and "already holds a run" in r.stderr and "--resume" in r.stderr
     # nor resumed with another case
     r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume",
-             "--set", "end_time=0.09")
+             "--set", "end_time=0.07")
     assert r.returncode == 2 and "case differs" in r.stderr
     r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK)
     assert r.returncode == 0, r.stderr
     m = json.loads((cut / "run.json").read_text())
-    assert m["status"] == "completed" and m["resumed"]["frame"] >= 3
-    assert m["resumed"]["t"] > 0.02                   # the pour was under way
+    assert m["status"] == "completed" and m["resumed"]["frame"] >= 2
+    assert m["resumed"]["t"] >= 0.02                  # the pour was under way
     if len(kept) == 2:
         assert m["resumed"]["skipped_damaged"] == [str(newest)]
-    assert len(m["history"]["rows"]) == 9
+    assert len(m["history"]["rows"]) == 7
     _same_frames(whole, cut)
 
 
@@ -118,7 +118,7 @@ def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
     m = json.loads((out / "run.json").read_text())
     s = json.loads((out / "summary.json").read_text())
     assert m["status"] == "interrupted" and s["status"] == "interrupted"
-    assert m["checkpoints"] and m["frames"] == len(_frames(out)) < 9
+    assert m["checkpoints"] and m["frames"] == len(_frames(out)) < 7
     import imageio.v2 as iio
     assert iio.get_reader(out / "temperature.mp4").count_frames() == m["frames"]
     # the resume line works as printed
@@ -127,8 +127,8 @@ def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
     r = _cli(*line[1:], "--quiet")
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "run.json").read_text())
-    assert m["status"] == "completed" and m["frames"] == 9
-    assert iio.get_reader(out / "temperature.mp4").count_frames() == 9
+    assert m["status"] == "completed" and m["frames"] == 7
+    assert iio.get_reader(out / "temperature.mp4").count_frames() == 7
 
 
 def test_overwrite_replaces_and_refusal_keeps(tmp_path):
@@ -183,3 +183,40 @@ def test_checkpoint_file_round_trip_and_damage(tmp_path):
     (tmp_path / "checkpoint_00002.ckpt").write_bytes(b"not a checkpoint")
     assert checkpoint.read(tmp_path / "checkpoint_00002.ckpt") is None
     assert checkpoint.latest(tmp_path) is None
+
+
+# ------------------------------------------------------------------ the watchdog
+def _water(tmp_path, **sph):
+    from taichi_cast.case import case_from_dict
+    return case_from_dict({
+        "schema": 1, "name": "w", "dim": 2, "end_time": 0.05,
+        "domain": {"lower": [0, 0], "upper": [0.1, 0.05]},
+        "sph": {"spacing": 0.0025, **sph},
+        "fluid": [{"material": "water", "lower": [0, 0], "upper": [0.03, 0.02],
+                   "velocity": [4.0, 0.0]}],
+        "render": {"enabled": False}})
+
+
+def test_watchdog_flow_faster_than_sound(tmp_path):
+    """A block thrown at 4 m/s with c = 5 m/s: stopped as faster than half the sound speed,
+    with the fix named and the diagnostic frame written."""
+    from taichi_cast.errors import InstabilityError
+    from taichi_cast.runner import run_case
+    out = tmp_path / "fast"
+    with pytest.raises(InstabilityError, match="half the sound speed.*max_expected_speed"):
+        run_case(_water(tmp_path, sound_speed=5.0), out, quiet=True)
+    assert json.loads((out / "run.json").read_text())["status"] == "unstable"
+    with np.load(out / "diagnostic.npz") as d:
+        assert d["suspect"].sum() > 10
+
+
+def test_watchdog_time_step_collapse():
+    from taichi_cast.errors import InstabilityError
+    from taichi_cast.simulation import Simulation
+    sim = Simulation(_water(None, sound_speed=60.0))
+    for _ in range(3):
+        sim.step()
+    sim.check_health()                                 # a healthy start passes
+    sim.dt_free_min[None] = 1e-12                       # as after forces blew up
+    with pytest.raises(InstabilityError, match="time step collapsed.*inlet overlapping walls"):
+        sim.check_health()

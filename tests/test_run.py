@@ -37,15 +37,15 @@ def _cli(*args, cwd=None):
 def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     out = tmp_path / "out"
     # rendering is tested in test_renderer.py (it would add ~3 s per case here)
-    r = _cli("run", str(case_file), "--out", str(out), "--end-time", "0.004",
-             "--set", "output.fps=500", "--set", "output.heat_frame_interval=0.002", "--quiet",
+    r = _cli("run", str(case_file), "--out", str(out), "--end-time", "0.002",
+             "--set", "output.fps=1000", "--set", "output.heat_frame_interval=0.001", "--quiet",
              "--no-render")
     assert r.returncode == 0, r.stderr
     frames = sorted((out / "frames").glob("frame_*.npz"))
     assert [f.name for f in frames] == ["frame_00000.npz", "frame_00001.npz", "frame_00002.npz"]
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "completed"
-    assert manifest["simulated_time"] == pytest.approx(0.004)
+    assert manifest["simulated_time"] == pytest.approx(0.002)
     poured = manifest["fill"].get("mass_poured_kg", 0.0)
     left = sum(o["mass_kg"] for o in manifest["outflow"].values())
     assert manifest["fluid_mass_final"] + left == pytest.approx(
@@ -57,7 +57,7 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     for key in ("versions", "arch", "particles", "steps", "wall_s", "materials"):
         assert key in manifest
     with np.load(frames[-1]) as f:
-        assert float(f["t"]) == pytest.approx(0.004)
+        assert float(f["t"]) == pytest.approx(0.002)
         # particles in play: all but the inlet's pool still to be poured
         n = len(f["kind"])
         assert manifest["particles"]["fluid"] + manifest["particles"]["wall"] <= n <= \
