@@ -210,13 +210,37 @@ def test_watchdog_flow_faster_than_sound(tmp_path):
         assert d["suspect"].sum() > 10
 
 
-def test_watchdog_time_step_collapse():
+@pytest.mark.parametrize("condition", ["dt", "nan", "density"])
+def test_watchdog_diagnoses_each_condition(condition):
+    """The device counters the watchdog reads, set as a blow-up sets them: each gives its own
+    diagnosis with the fix (the physical crafted cases: faster than sound above, particles
+    leaving the domain and a sound speed far too low in test_bad_input.py)."""
     from taichi_cast.errors import InstabilityError
     from taichi_cast.simulation import Simulation
     sim = Simulation(_water(None, sound_speed=60.0))
     for _ in range(3):
         sim.step()
     sim.check_health()                                 # a healthy start passes
-    sim.dt_free_min[None] = 1e-12                       # as after forces blew up
-    with pytest.raises(InstabilityError, match="time step collapsed.*inlet overlapping walls"):
+    if condition == "dt":
+        sim.dt_free_min[None] = 1e-12                   # as after forces blew up
+        match = "time step collapsed.*inlet overlapping walls.*sph.spacing"
+    elif condition == "nan":
+        sim.nan_count[None] = 3
+        match = "3 particle.*NaN.*sph.cfl"
+    else:
+        sim.rho_dev[None] = 0.3
+        match = "30 % away from its reference.*sph.sound_speed"
+    with pytest.raises(InstabilityError, match=match):
         sim.check_health()
+
+
+def test_sigterm_is_caught_like_sigint():
+    """SIGTERM (a batch system's stop) asks for the same orderly stop as Ctrl-C; outside a run
+    the usual handlers are back."""
+    from taichi_cast.runner import _Signals
+    before = signal.getsignal(signal.SIGTERM)
+    with _Signals() as sig:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert sig.received == signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) == before
