@@ -12,19 +12,11 @@ from .case import tomllib
 
 
 def _tile_label(img: np.ndarray, lines: list[str]) -> np.ndarray:
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
 
+    from .renderer import text_lines
     pil = Image.fromarray(img)
-    draw = ImageDraw.Draw(pil)
-    size = max(11, img.shape[0] // 18)
-    try:
-        font = ImageFont.load_default(size=size)
-    except TypeError:                                  # Pillow < 10.1
-        font = ImageFont.load_default()
-    y = size // 2
-    for line in lines:
-        draw.text((size // 2, y), line, fill=(240, 240, 240), font=font)
-        y += int(size * 1.25)
+    text_lines(ImageDraw.Draw(pil), lines, max(11, img.shape[0] // 18), spacing=1.25)
     return np.asarray(pil)
 
 

@@ -286,15 +286,9 @@ def clip_mould(points3: np.ndarray, kind: np.ndarray, point, normal) -> np.ndarr
     return ~((kind == WALL) & side)
 
 
-def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: np.ndarray,
-            label: str) -> np.ndarray:
-    """Text in the top-left corner and a labelled colour bar on the right (Pillow)."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    h, w = img.shape[:2]
-    pil = Image.fromarray(img)
-    draw = ImageDraw.Draw(pil)
-    size = max(12, h // 40)
+def text_lines(draw, lines: list[str], size: int, spacing: float = 1.3):
+    """Lines of text from the top-left corner of a Pillow drawing; returns the font used."""
+    from PIL import ImageFont
     try:
         font = ImageFont.load_default(size=size)
     except TypeError:                                  # Pillow < 10.1
@@ -302,7 +296,20 @@ def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: 
     y = size // 2
     for line in lines:
         draw.text((size // 2, y), line, fill=(235, 235, 235), font=font)
-        y += int(size * 1.3)
+        y += int(size * spacing)
+    return font
+
+
+def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: np.ndarray,
+            label: str) -> np.ndarray:
+    """Text in the top-left corner and a labelled colour bar on the right (Pillow)."""
+    from PIL import Image, ImageDraw
+
+    h, w = img.shape[:2]
+    pil = Image.fromarray(img)
+    draw = ImageDraw.Draw(pil)
+    size = max(12, h // 40)
+    font = text_lines(draw, lines, size)
     bar_h, bar_w = int(0.5 * h), max(8, w // 80)
     x0, y0 = w - 5 * size - bar_w, (h - bar_h) // 2
     for k in range(bar_h):

@@ -30,7 +30,7 @@ from .whatif import changed, current_value
 
 MODES = ("temperature", "fill", "solid_fraction", "speed")
 CLIP_AXES = (None, "x", "y", "z")
-PANEL_WIDTH = 0.28          # fraction of the window the control panel covers (drags ignored there)
+PANEL_WIDTH = 0.32          # fraction of the window the control panel covers (drags ignored there)
 
 
 def what_if_sliders(case, data: dict) -> list[dict]:
@@ -447,13 +447,14 @@ def _panel(gui, ctl: ViewerController):
             ctl.key("x")
         if ctl.clip_axis is not None:
             off = p.slider_float("clip at", ctl.clip_offset, 0.0, 1.0)
-            if off != ctl.clip_offset:
+            if abs(off - ctl.clip_offset) > 1e-6:
                 ctl.clip_offset = off
                 ctl._image = None
         p.text("what if (applied on restart):")
         for s in ctl.sliders:
             v = p.slider_float(s["label"], ctl.values[s["key"]], s["lo"], s["hi"])
-            if v != ctl.values[s["key"]]:
+            # the widget hands back float32: only a real move changes the value
+            if abs(v - ctl.values[s["key"]]) > 1e-6 * (s["hi"] - s["lo"]):
                 ctl.set_value(s["key"], v)
         if ctl.pending and p.button("apply and restart"):
             ctl.restart()

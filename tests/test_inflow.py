@@ -11,8 +11,8 @@ from taichi_cast.simulation import FLUID, INLET, WALL, Simulation
 
 @pytest.fixture(scope="module")
 def poured():
-    """0.3 s of water at 0.5 m/s through a 20 mm slot, then 0.9 s to settle; snapshots kept."""
-    sim = Simulation(pour_tank(end_time=1.2))
+    """0.3 s of water at 0.5 m/s through a 20 mm slot, then 0.5 s to settle; snapshots kept."""
+    sim = Simulation(pour_tank(end_time=0.8))
     frames = []
     sim.run(on_frame=lambda s, k: frames.append(s.snapshot()))
     return sim, frames

@@ -183,3 +183,27 @@ def test_frames_in_pieces_land_on_the_same_frame_times():
         assert sim.t < 0.25
     assert calls > 5 and sim.t == pytest.approx(0.25)
     assert [round(t, 9) for t, _ in sim.fill_history] == [0.0, 0.25]
+
+
+def test_a_real_window_on_a_virtual_screen(tmp_path):
+    """The window path (events, panel, show) on an X virtual screen, where xvfb and a Vulkan
+    exist: the panel's controls are drawn beside the picture."""
+    import shutil
+    if shutil.which("xvfb-run") is None or viewer_unavailable(offscreen=True):
+        pytest.skip("needs xvfb-run and a Vulkan driver (apt install xvfb mesa-vulkan-drivers)")
+    png = tmp_path / "win.png"
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1024x768x24", sys.executable, "-m",
+                        "taichi_cast.cli", "view", str(TINY), "--frames", "5", "--play",
+                        "--size", "640x360", "--screenshot", str(png), "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    if r.returncode == 2 and "Vulkan" in r.stderr:
+        pytest.skip(f"GGUI could not start Vulkan here: {r.stderr.strip()[-200:]}")
+    assert r.returncode == 0, r.stderr
+    assert "5 redraws" in r.stdout
+    import imageio.v2 as iio
+    img = iio.imread(png)[..., :3].astype(int)
+    assert img.shape[:2] == (360, 640)
+    # the panel (imgui's blue title bar and buttons) covers the left of the window
+    panel = img[:, : int(0.32 * 640)]
+    blue = (panel[..., 2] > panel[..., 0] + 40).mean()
+    assert blue > 0.01, blue
