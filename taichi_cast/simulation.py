@@ -870,6 +870,7 @@ class Simulation:
         self.e_inflow = 0.0
         self.fill_history = []
         self._begun = False
+        self._exterior = None           # lattice cells outside cavity and wall (STL moulds)
         self._frame_target = None       # the frame next_frame is on its way to
         self.fill_fraction = 0.0
         self.fill_time = None
@@ -1720,7 +1721,44 @@ class Simulation:
     def _frame_records(self):
         self.fill_history.append([self.t, self.fill_fraction])
         self._record_shot()
+        self._watch_walls()
         self._watch_entrapment()
+
+    def _watch_walls(self):
+        """Per frame of the flow stage, for STL moulds: melt in a lattice cell that is neither
+        cavity nor mould wall has gone through the wall (it would otherwise fall outside the
+        mould, or rest on its outer face, unseen by the domain check)."""
+        ms = self.mould_sample
+        if ms is None or self.stage != "flow":
+            return
+        if self._exterior is None:
+            self._exterior = ~(ms.cavity | ms.wall)
+            if self.spill_axis >= 0:
+                up = self.spill_sign * ms.points(ms.cavity)[:, self.spill_axis]
+                self._cavity_top = float(up.max()) + 0.5 * ms.dx if len(up) else 1e30
+        na = self.n_active
+        kind = self.props.kind.to_numpy()[:na]
+        melt = (kind == FLUID) | (kind == FROZEN)
+        if not melt.any():
+            return
+        x = self.state.x.to_numpy()[:na][melt]
+        idx = np.floor((x - ms.origin) / ms.dx).astype(np.int64)
+        inside = np.all((idx >= 0) & (idx < np.asarray(ms.shape)), axis=1)
+        through = np.zeros(len(x), bool)
+        through[inside] = self._exterior[tuple(idx[inside].T)]
+        if self.spill_axis >= 0:
+            # above the cavity's top is the pour's stream and the rim, where melt rises out of
+            # the mould and the spill rule takes over: only melt lower down came through a wall
+            through &= self.spill_sign * x[:, self.spill_axis] < self._cavity_top
+        if through.any():
+            where = ", ".join(f"{v:.4g}" for v in x[through][0])
+            raise InstabilityError(
+                f"{int(through.sum())} melt particle(s) went through the mould wall by t = "
+                f"{self.t:.6g} s (for example at ({where}) m, outside the mould): the wall "
+                f"({self.res.wall_layers} layers) did not hold the impact. Raise mould.wall_layers, "
+                f"or sph.max_expected_speed to the real impact speed (sound speed now "
+                f"{self.sound_speed:.3g} m/s), or lower the pour speed; a section thinner than 3 "
+                f"spacings also needs a smaller sph.spacing. Frames written so far are kept.")
 
     def done(self, end_time: float | None = None) -> bool:
         end = self.case.end_time if end_time is None else end_time

@@ -244,3 +244,27 @@ def test_sigterm_is_caught_like_sigint():
         time.sleep(0.05)
         assert sig.received == signal.SIGTERM
     assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_watchdog_melt_through_the_mould_wall():
+    """A melt particle outside both the cavity and the wall of an STL mould (as after an impact
+    broke through) stops the run with the diagnosis at the next frame."""
+    from taichi_cast.errors import InstabilityError
+    from taichi_cast.runner import quick_case
+    from taichi_cast.simulation import FLUID, Simulation
+    case = quick_case(load_case(HERE.parent / "moulds" / "step_plate_pour_2d.toml"))
+    sim = Simulation(case)
+    sim.run(end_time=0.04)                            # the pour has started: melt in the sprue
+    kind = sim.props.kind.to_numpy()
+    i = int(np.flatnonzero(kind == FLUID)[0])
+    ms = sim.mould_sample
+    outside = ms.points(~(ms.cavity | ms.wall))
+    # an exterior cell inside the lattice, below the cavity's top: through the wall, not out of
+    # the box, nor the stream above the cup
+    low = outside[outside[:, -1] < ms.points(ms.cavity)[:, -1].max() - 2 * ms.dx]
+    target = low[len(low) // 2]
+    x = sim.state.x.to_numpy()
+    x[i] = target
+    sim.state.x.from_numpy(x)
+    with pytest.raises(InstabilityError, match="went through the mould wall.*wall_layers"):
+        sim.next_frame()
