@@ -13,8 +13,9 @@ system or a LocalCluster).
 The sweep writes OUT/sweep.csv (one row per variant: its parameters, status, headline results,
 wall time, error), OUT/sweep.json (the same with the plan) and a montage of the variants
 (OUT/montage.png at the end, OUT/montage.mp4 over time, one labelled tile each). Running it
-again skips variants whose folder already holds a completed run of the same case and options,
-so an interrupted or partly failed sweep is resumed by repeating the command.
+again skips variants whose folder already holds a completed run of the same case and options
+and continues interrupted ones from their checkpoints, so an interrupted or partly failed sweep
+is resumed by repeating the command.
 """
 from __future__ import annotations
 
@@ -209,8 +210,10 @@ def run_variant(spec: dict) -> dict:
     os.replace(tmp, case_file)
     for stale in ("summary.json", "variant.json"):
         (folder / stale).unlink(missing_ok=True)
+    # an interrupted run of this very variant goes on from its checkpoint; anything else anew
+    how = "--resume" if spec.get("resume") else "--overwrite"
     cmd = [sys.executable, "-m", "taichi_cast.cli", "run", str(case_file), "--out", str(folder),
-           "--quiet", "--overwrite", "--arch", spec.get("arch", "cpu")]
+           "--quiet", how, "--arch", spec.get("arch", "cpu")]
     if spec.get("quick"):
         cmd.append("--quick")
     if not spec.get("render", True):
@@ -241,6 +244,17 @@ def run_variant(spec: dict) -> dict:
               "wall_s": row["wall_s"], "host": row["host"]}
     (folder / "variant.json").write_text(json.dumps(record, indent=2) + "\n")
     return row
+
+
+def _interrupted_before(v: Variant) -> bool:
+    """The folder holds an interrupted run of exactly this variant, with a checkpoint."""
+    try:
+        rec = json.loads((v.folder / "variant.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    from .checkpoint import latest
+    return (rec.get("key") == v.key and "interrupted" in str(rec.get("status"))
+            and latest(v.folder / "checkpoints") is not None)
 
 
 def _done_before(v: Variant) -> dict | None:
@@ -350,10 +364,12 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
     say(f"sweep: {len(planned)} variants of {case_path.name} ({len(todo)} to run, "
         f"{len(planned) - len(todo) - len(invalid)} done before, {len(invalid)} invalid); {where}")
 
+    resume = {v.index: _interrupted_before(v) for v in todo}
+
     def spec(v: Variant, n_threads) -> dict:
         return {"folder": str(v.folder.resolve()), "case_toml": v.case_toml, "key": v.key,
                 "quick": quick, "arch": arch, "render": render, "threads": n_threads,
-                "timeout": timeout}
+                "timeout": timeout, "resume": resume[v.index]}
 
     def finished(v: Variant, row: dict):
         rows[v.index] = row

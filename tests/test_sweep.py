@@ -164,3 +164,22 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
                        timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "cannot reach the Dask scheduler" in r.stderr and "dask scheduler" in r.stderr
+
+
+def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
+    """A variant whose folder holds an interrupted run of the same case and options (and a valid
+    checkpoint) goes on with --resume; another key, or no checkpoint, starts anew."""
+    from taichi_cast import checkpoint
+    from taichi_cast.sweeps import _interrupted_before, plan
+    v = plan(TINY, [{"melt.temperature": 700}], tmp_path)[0]
+    v.folder.mkdir(parents=True)
+    rec = {"key": v.key, "status": "failed (interrupted)"}
+    (v.folder / "variant.json").write_text(json.dumps(rec))
+    assert not _interrupted_before(v)                  # no checkpoint yet
+    checkpoint.write(v.folder / "checkpoints" / "checkpoint_00003.ckpt",
+                     {"format": checkpoint.FORMAT})
+    assert _interrupted_before(v)
+    (v.folder / "variant.json").write_text(json.dumps(dict(rec, key="other")))
+    assert not _interrupted_before(v)
+    (v.folder / "variant.json").write_text(json.dumps(dict(rec, status="failed")))
+    assert not _interrupted_before(v)
