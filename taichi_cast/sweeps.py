@@ -175,6 +175,9 @@ def _error_paragraph(stderr: str) -> str:
     at = text.rfind("taichi-cast: error:")
     if at >= 0:
         return text[at + len("taichi-cast: error:"):].strip()
+    at = text.rfind("taichi-cast: interrupted")
+    if at >= 0:                  # the sweep resumes it: its own resume line is not for the user
+        return text[at + len("taichi-cast: "):].split(" Resume with:")[0].strip()
     return "\n".join(text.splitlines()[-8:]) or "the run process ended without a message"
 
 
@@ -296,14 +299,14 @@ class SweepResult:
         return f"SweepResult({len(self.rows)} variants in {self.folder}, {self.wall_s:.1f} s)"
 
 
-def _connect(scheduler: str):
+def _connect(scheduler: str, timeout_s: float = 5.0):
     try:
         from distributed import Client
     except ImportError:
         raise TaichiCastError("--scheduler needs dask.distributed: pip install "
                               "'dask[distributed]'") from None
     try:
-        return Client(scheduler, timeout="5s")
+        return Client(scheduler, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError) as err:
         raise TaichiCastError(
             f"cannot reach the Dask scheduler at '{scheduler}' ({err}). Start one with "
@@ -316,7 +319,7 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
           sets: list[str] | tuple = (), quick: bool = False, arch: str = "cpu",
           jobs: int | None = None, threads: int | None = None, scheduler: str | None = None,
           client=None, paired: bool = False, render: bool = True, montage: bool = True,
-          rerun: bool = False, timeout: float | None = None,
+          rerun: bool = False, timeout: float | None = None, connect_timeout: float = 5.0,
           log: Callable[[str], None] | None = print) -> SweepResult:
     """Run every variant of the case (the grid of `vary`, or the list `variants` of
     {key: value}) and return the table (also written to OUT/sweep.csv).
@@ -382,10 +385,11 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
         say(f"  [{len(rows)}/{len(planned)}] {label}: {', '.join(bits)} "
             f"({row.get('wall_s') or 0:.1f} s)" + (f": {row['error']}" if row.get("error") else ""))
 
+    interrupted = False
     if todo:
         own_client = None
         if scheduler and client is None:
-            client = own_client = _connect(scheduler)
+            client = own_client = _connect(scheduler, connect_timeout)
         try:
             if client is not None:
                 from distributed import as_completed
@@ -411,8 +415,22 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
                 # threads only wait on the run processes; the work is in those processes
                 with ThreadPoolExecutor(max_workers=n_jobs) as pool:
                     futs = {pool.submit(run_variant, spec(v, n_threads)): v for v in todo}
-                    for fut in done(futs):
-                        finished(futs[fut], fut.result())
+                    try:
+                        for fut in done(futs):
+                            finished(futs[fut], fut.result())
+                    except KeyboardInterrupt:
+                        # Ctrl-C reached the run processes too: each stops at a frame with a
+                        # checkpoint; wait for them, then write the table as it stands
+                        interrupted = True
+                        say("sweep: interrupted; the running variants stop at their next frame")
+                        for fut in list(futs)[::-1]:
+                            fut.cancel()
+                        for fut, v in futs.items():
+                            if v.index in rows:
+                                continue
+                            row = {"status": "not started", "folder": str(v.folder)} \
+                                if fut.cancelled() else fut.result()
+                            finished(v, row)
         finally:
             if own_client is not None:
                 own_client.close()
@@ -432,7 +450,7 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
             w.writerow({k: ("" if row[k] is None else row[k]) for k in columns})
     os.replace(tmp, csv_path)
     result = SweepResult(table, columns, params, out, csv_path)
-    if montage:
+    if montage and not interrupted:
         ok = [(v, r) for v, r in zip(planned, table) if (v.folder / "frames").is_dir()
               and any((v.folder / "frames").glob("frame_*.npz"))]
         if ok:
@@ -446,4 +464,12 @@ def sweep(case_path: str | Path, vary: dict[str, list] | None = None,
         "quick": quick, "arch": arch, "where": where, "wall_s": result.wall_s,
         "montage": result.montage, "rows": table}, indent=2, default=str) + "\n")
     say(f"sweep: {csv_path} ({result.wall_s:.1f} s)")
+    if interrupted:
+        import signal
+
+        from .errors import RunInterrupted
+        raise RunInterrupted(f"the sweep was interrupted; {csv_path} holds where each variant "
+                             f"stands. Run the same command again: completed variants are kept "
+                             f"and interrupted ones continue from their checkpoints.",
+                             signal.SIGINT)
     return result

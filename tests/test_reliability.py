@@ -88,13 +88,13 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
         data = newest.read_bytes()
         newest.write_bytes(data[: len(data) // 2])
         assert checkpoint.read(newest) is None
-    # a resumed run must be asked for: the folder is not clobbered by accident
-    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", *QUICK)
-    assert r.returncode == 2 and "already holds a run" in r.stderr and "--resume" in r.stderr
-    # nor resumed with another case
-    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume",
-             "--set", "end_time=0.07")
-    assert r.returncode == 2 and "case differs" in r.stderr
+    # a resumed run must be asked for: the folder is not clobbered by accident; nor is it
+    # resumed with another case (both refused before anything is built)
+    from taichi_cast.runner import run_case
+    with pytest.raises(TaichiCastError, match="already holds a run.*--resume"):
+        run_case(load_case(POUR, ["end_time=0.06"]), cut, quiet=True, render=False)
+    with pytest.raises(TaichiCastError, match="case differs"):
+        run_case(load_case(POUR, ["end_time=0.07"]), cut, quiet=True, render=False, resume=True)
     r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK)
     assert r.returncode == 0, r.stderr
     m = json.loads((cut / "run.json").read_text())

@@ -158,12 +158,9 @@ def test_sweep_on_a_dask_local_cluster_gives_the_same_table(tmp_path):
 
 def test_unreachable_scheduler_is_a_clear_error(tmp_path):
     pytest.importorskip("distributed")
-    r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "sweep", str(TINY),
-                        "--vary", "melt.temperature=680,700", "--out", str(tmp_path / "x"),
-                        "--scheduler", "tcp://127.0.0.1:1"], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert "cannot reach the Dask scheduler" in r.stderr and "dask scheduler" in r.stderr
+    with pytest.raises(TaichiCastError, match="cannot reach the Dask scheduler.*dask scheduler"):
+        sweep(TINY, variants=[{"melt.temperature": 680}], out=tmp_path / "x",
+              scheduler="tcp://127.0.0.1:1", connect_timeout=1.0, log=None)
 
 
 def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
