@@ -387,7 +387,9 @@ def cache_dir() -> Path:
 
 
 def _save_cached(path: Path, s: SampledMould):
-    tmp = path.with_name(path.stem + ".tmp.npz")
+    # a name of this process's own: two runs sampling the same mould at once (a sweep, parallel
+    # tests) must not rename each other's half-written file
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
     np.savez_compressed(tmp, dim=s.dim, dx=s.dx, origin=s.origin, cavity=s.cavity, wall=s.wall,
                         opening=s.opening, exposed=s.exposed, seconds=s.seconds,
                         report=json.dumps(s.report.__dict__))
