@@ -180,3 +180,37 @@ def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
     assert not _interrupted_before(v)
     (v.folder / "variant.json").write_text(json.dumps(dict(rec, status="failed")))
     assert not _interrupted_before(v)
+
+
+def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path):
+    """Ctrl-C reaches the sweep and its run processes (one process group, as in a terminal):
+    the running variants stop at a frame with a checkpoint, the table is written, exit 130; the
+    same command then resumes them from their checkpoints."""
+    import os
+    import signal
+    import time
+    pour = Path(__file__).parent / "cases" / "tiny_pour_2d.toml"
+    out = tmp_path / "sw"
+    cmd = [sys.executable, "-m", "taichi_cast.cli", "sweep", str(pour), "--vary",
+           "melt.temperature=680,720", "--jobs", "2", "--out", str(out), "--no-montage",
+           "--no-render", "--set", "end_time=0.06"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    first = out / "000_melt.temperature=680" / "frames" / "frame_00002.npz"
+    t0 = time.time()
+    while not first.exists():
+        assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Run the same command again" in err and "Traceback" not in err
+    rows = _csv(out / "sweep.csv")
+    assert any("interrupted" in r["status"] for r in rows), rows
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = _csv(out / "sweep.csv")
+    assert all(row["status"].startswith("completed") for row in rows)
+    resumed = [json.loads((Path(row["folder"]) / "run.json").read_text())["resumed"]
+               for row in rows]
+    assert any(x is not None and x["frame"] >= 2 for x in resumed)
