@@ -31,7 +31,7 @@ def make_montage(folders: list[Path], labels: list[dict], out: Path, mode: str =
     tile shows its latest frame at or before the montage's time and holds its last one when its
     run ended sooner). labels: per run, {parameter: value}."""
     from .renderer import (CMAPS, LABELS, Camera, Renderer, VideoWriter, camera_preset,
-                           colour_map, cutaway, lift, overlay, particle_colours, scale_for)
+                           colour_map, lift, overlay, render_snapshot, scale_for)
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -72,14 +72,9 @@ def make_montage(folders: list[Path], labels: list[dict], out: Path, mode: str =
     H, W = nrows * th, cols * tw + margin
 
     def tile(r, k) -> np.ndarray:
-        snap = dict(np.load(r["frames"][k]))
-        p3 = lift(snap["x"])
-        keep, colours = particle_colours(snap, mode, scale, lut, r["fill_map"])
-        if dim == 3:
-            cut = cutaway(p3, snap["kind"], cam, 0.5 * (lo + hi))
-            colours = colours[cut[keep]]
-            keep &= cut
-        return ren.render(p3[keep], colours, 0.5 * float(r["case"]["sph"]["spacing"]), cam)
+        return render_snapshot(ren, dict(np.load(r["frames"][k])), mode, scale, lut, cam,
+                               0.5 * float(r["case"]["sph"]["spacing"]), r["fill_map"],
+                               centre=0.5 * (lo + hi))
 
     # the montage's clock: the frames of the longest run, thinned to max_frames
     longest = max(runs, key=lambda r: r["times"][-1])

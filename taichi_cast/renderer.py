@@ -300,6 +300,25 @@ def text_lines(draw, lines: list[str], size: int, spacing: float = 1.3):
     return font
 
 
+def render_snapshot(ren: "Renderer", snap: dict, mode: str, scale, lut: np.ndarray,
+                    camera: Camera, radius: float, fill_map: dict | None = None, clip=None,
+                    centre=None) -> np.ndarray:
+    """One frame's picture: the particles coloured by `mode`, the mould clipped by `clip`
+    ([point, normal]: the side the normal points to is not drawn) or, in 3D with `centre`, cut
+    away between the camera and the plane through `centre` (the melt is never cut)."""
+    pts = lift(snap["x"])
+    keep, colours = particle_colours(snap, mode, scale, lut, fill_map)
+    cut = None
+    if clip is not None:
+        cut = clip_mould(pts, snap["kind"], clip[0], clip[1])
+    elif centre is not None and snap["x"].shape[1] == 3:
+        cut = cutaway(pts, snap["kind"], camera, centre)
+    if cut is not None:
+        colours = colours[cut[keep]]
+        keep = keep & cut
+    return ren.render(pts[keep], colours, radius, camera)
+
+
 def overlay(img: np.ndarray, lines: list[str], scale: tuple[float, float], lut: np.ndarray,
             label: str) -> np.ndarray:
     """Text in the top-left corner and a labelled colour bar on the right (Pillow)."""
@@ -397,17 +416,8 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     try:
         for f in frames:
             snap = dict(np.load(f))
-            pts = lift(snap["x"])
-            keep, colours = particle_colours(snap, mode, scale, lut, fill_map)
-            if clip is not None:
-                cut = clip_mould(pts, snap["kind"], clip[0], clip[1])
-                colours = colours[cut[keep]]
-                keep &= cut
-            elif dim == 3:
-                cut = cutaway(pts, snap["kind"], cam, 0.5 * (lo + hi))
-                colours = colours[cut[keep]]
-                keep &= cut
-            img = ren.render(pts[keep], colours, 0.5 * dx, cam)
+            img = render_snapshot(ren, snap, mode, scale, lut, cam, 0.5 * dx, fill_map, clip,
+                                  centre=0.5 * (lo + hi))
             t = float(snap["t"])
             fill = next((ff for tt, ff in fill_hist if abs(tt - t) < 1e-9), None)
             lines = [case["name"], f"t = {t * 1000:.1f} ms" if t < 1 else f"t = {t:.2f} s"]

@@ -23,7 +23,6 @@ import csv
 import hashlib
 import itertools
 import json
-import math
 import os
 import re
 import subprocess

@@ -301,8 +301,7 @@ class ViewerController:
         status and colour bar overlaid."""
         if self._image is not None:
             return self._image
-        from .renderer import (CMAPS, LABELS, clip_mould, colour_map, cutaway, lift, overlay,
-                               particle_colours, scale_for)
+        from .renderer import CMAPS, LABELS, colour_map, overlay, render_snapshot, scale_for
         snap = self.sim.snapshot()
         case = self.case.to_dict()
         if self.mode == "fill":
@@ -317,20 +316,8 @@ class ViewerController:
                 scale = (min(scale[0], float(self.values.get("mould.temperature", scale[0]))),
                          scale[1])
         lut = colour_map(CMAPS[self.mode])
-        pts = lift(snap["x"])
-        keep, colours = particle_colours(snap, self.mode, scale, lut, fm)
-        cam = self.camera
-        cl = self.clip()
-        if cl is not None:
-            cut = clip_mould(pts, snap["kind"], cl[0], cl[1])
-        elif self.dim == 3:
-            cut = cutaway(pts, snap["kind"], cam, self.target)
-        else:
-            cut = None
-        if cut is not None:
-            colours = colours[cut[keep]]
-            keep &= cut
-        img = self._renderer.render(pts[keep], colours, 0.5 * self.sim.res.dx, cam)
+        img = render_snapshot(self._renderer, snap, self.mode, scale, lut, self.camera,
+                              0.5 * self.sim.res.dx, fm, self.clip(), centre=self.target)
         self._image = overlay(img, self.status_lines(), scale, lut, LABELS[self.mode])
         return self._image
 
