@@ -1721,10 +1721,16 @@ class Simulation:
     def _frame_records(self):
         self.fill_history.append([self.t, self.fill_fraction])
         self._record_shot()
-        self._watch_walls()
-        self._watch_entrapment()
+        if self.stage != "flow" or (self.mould_sample is None and not self.casting):
+            return
+        # one copy of positions and kinds per frame for both watches
+        na = self.n_active
+        x = self.state.x.to_numpy()[:na]
+        kind = self.props.kind.to_numpy()[:na]
+        self._watch_walls(x, kind)
+        self._watch_entrapment(x, kind)
 
-    def _watch_walls(self):
+    def _watch_walls(self, x, kind):
         """Per frame of the flow stage, for STL moulds: melt in a lattice cell that is neither
         cavity nor mould wall has gone through the wall (it would otherwise fall outside the
         mould, or rest on its outer face, unseen by the domain check)."""
@@ -1736,12 +1742,10 @@ class Simulation:
             if self.spill_axis >= 0:
                 up = self.spill_sign * ms.points(ms.cavity)[:, self.spill_axis]
                 self._cavity_top = float(up.max()) + 0.5 * ms.dx if len(up) else 1e30
-        na = self.n_active
-        kind = self.props.kind.to_numpy()[:na]
         melt = (kind == FLUID) | (kind == FROZEN)
         if not melt.any():
             return
-        x = self.state.x.to_numpy()[:na][melt]
+        x = x[melt]
         idx = np.floor((x - ms.origin) / ms.dx).astype(np.int64)
         inside = np.all((idx >= 0) & (idx < np.asarray(ms.shape)), axis=1)
         through = np.zeros(len(x), bool)
@@ -1937,15 +1941,12 @@ class Simulation:
         """Defects are analysed for casting processes: a pour, or an STL mould."""
         return self.inlet is not None or self.mould_sample is not None
 
-    def _watch_entrapment(self):
+    def _watch_entrapment(self, x, kind):
         """Per frame of the flow stage: air enclosed by melt with no way to a vent. Air is not
         simulated, so the melt later fills such a pocket anyway; in the mould the air would stay
         there (gas porosity): the pockets seen during the fill are the entrapment risk."""
         if not self.casting or self.stage != "flow":
             return
-        na = self.n_active
-        x = self.state.x.to_numpy()[:na]
-        kind = self.props.kind.to_numpy()[:na]
         regions, trapped, _ = self._defect_maps(x, kind)
         if not trapped.any():
             return

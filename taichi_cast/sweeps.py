@@ -248,27 +248,28 @@ def run_variant(spec: dict) -> dict:
     return row
 
 
-def _interrupted_before(v: Variant) -> bool:
-    """The folder holds an interrupted run of exactly this variant, with a checkpoint."""
+def _earlier(v: Variant) -> dict | None:
+    """variant.json of an earlier run of exactly this variant (same case and options) in its
+    folder, or None."""
     try:
         rec = json.loads((v.folder / "variant.json").read_text())
     except (OSError, json.JSONDecodeError):
-        return False
+        return None
+    return rec if rec.get("key") == v.key else None
+
+
+def _interrupted_before(v: Variant) -> bool:
+    """The folder holds an interrupted run of exactly this variant, with a checkpoint."""
     from .checkpoint import latest
-    return (rec.get("key") == v.key and "interrupted" in str(rec.get("status"))
+    rec = _earlier(v)
+    return (rec is not None and "interrupted" in str(rec.get("status"))
             and latest(v.folder / "checkpoints") is not None)
 
 
 def _done_before(v: Variant) -> dict | None:
     """The row of an earlier completed run of exactly this variant, if its folder has one."""
-    f = v.folder / "variant.json"
-    if not f.is_file():
-        return None
-    try:
-        rec = json.loads(f.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    if rec.get("key") != v.key or not str(rec.get("status", "")).startswith("completed"):
+    rec = _earlier(v)
+    if rec is None or not str(rec.get("status", "")).startswith("completed"):
         return None
     row = _headline(v.folder)
     if not str(row.get("status", "")).startswith("completed"):
