@@ -91,10 +91,11 @@ class Reports:
         liquid = kind == FLUID
         if not liquid.any():
             return
-        mu = self.work.mu.to_numpy()[:na][liquid]
+        mu = self.work.mu.to_numpy()[:na][liquid].astype(np.float64)
+        mu_t = self.work.mu_t.to_numpy()[:na][liquid].astype(np.float64)
         mat = self.props.material.to_numpy()[:na][liquid]
-        self.viscosity_watch.add(numerics.viscosity_ratio(
-            mu.astype(np.float64), self.res.materials.mu_art[mat].astype(np.float32)))
+        mu_art = self.res.materials.mu_art[mat].astype(np.float32).astype(np.float64)
+        self.viscosity_watch.add(numerics.viscosity_ratio(mu, mu_art + mu_t))
 
     def numerics_summary(self) -> dict:
         return {"viscosity_ratio": self.viscosity_watch.summary()}

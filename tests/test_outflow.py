@@ -22,10 +22,9 @@ def test_torricelli_outflow_speed(tmp_path):
     dx = 0.0015
     floor_top, floor_bottom = torricelli_mould(stl, dx)
     outlet_top = 0.010
-    # alpha = 0.005: the default artificial viscosity (0.02) is 60 x water's at this resolution
-    # and slows a jet 6 spacings wide by a few per cent more
-    sim = Simulation(torricelli_case(stl, dx, outlet_top=outlet_top, end_time=0.3,
-                                     artificial_viscosity=0.005), mould_cache=False)
+    # at the default numerics (water's own viscosity and the eddy viscosity; issue 15)
+    sim = Simulation(torricelli_case(stl, dx, outlet_top=outlet_top, end_time=0.3),
+                     mould_cache=False)
     width = 0.150
 
     def level():

@@ -10,7 +10,9 @@ from taichi_cast.sph_kernel import dwdr_numpy
 
 
 def test_force_pass_equals_numpy_reference():
-    """The one-pass kernel computes exactly eqs. (16) and (17) (walls at rest, moving liquid)."""
+    """The one-pass kernel computes exactly eqs. (16) and (17) (walls at rest, moving liquid),
+    with a viscosity that varies from particle to particle (the eddy viscosity of the strain
+    rate the first pass gathered, also checked), and a wall taking the liquid's own viscosity."""
     sim = Simulation(dambreak_2d(density_diffusion=0.0))
     n = sim.n
     rng = np.random.default_rng(1)
@@ -20,12 +22,16 @@ def test_force_pass_equals_numpy_reference():
     sim.state.v.from_numpy(v.astype(np.float32))
     sim.grid.build(n)
     sim.flow.equation_of_state(n, 0)
+    sim.flow.rates(n)                   # the strain rates, for the eddy viscosity of the next
+    sim.flow.equation_of_state(n, 0)
     sim.flow.rates(n)
     x = sim.state.x.to_numpy().astype(float)
     m = sim.props.mass.to_numpy()
     rho = sim.state.rho.to_numpy()
     p = sim.work.p.to_numpy()
-    mu = sim.work.mu.to_numpy()   # per particle: physical + artificial viscosity
+    mu = sim.work.mu.to_numpy()   # per particle: physical + eddy viscosity
+    strain = sim.state.strain.to_numpy()
+    assert mu[kind == FLUID].std() > 0.1 * mu[kind == FLUID].mean()
     a = sim.work.a.to_numpy() + sim.work.a_diss.to_numpy()
     drho = sim.work.drho.to_numpy()
     tree = cKDTree(x)
@@ -39,7 +45,10 @@ def test_force_pass_equals_numpy_reference():
         vij = v[i] - v[js]
         ref_drho = (m[js] * (vij * grad).sum(1)).sum()                                # eq. (16)
         pres = -(m[js] * (p[i] / rho[i] ** 2 + p[js] / rho[js] ** 2))[:, None] * grad  # eq. (17)
-        mu_ij = 4 * mu[i] * mu[js] / (mu[i] + mu[js])
+        mu_ij = np.where(kind[js] == FLUID, 4 * mu[i] * mu[js] / (mu[i] + mu[js]), 2 * mu[i])
+        grad_v = ((m[js] / rho[js])[:, None, None] * (-vij)[:, :, None] * grad[:, None, :]).sum(0)
+        S = 0.5 * (grad_v + grad_v.T)
+        assert strain[i] == pytest.approx(np.sqrt(2 * (S * S).sum()), rel=2e-4, abs=1e-3)
         visc = ((m[js] / (rho[i] * rho[js])) * sim.res.xi * mu_ij * (vij * xij).sum(1)
                 / (r ** 2 + sim.res.eta2))[:, None] * grad
         ref_a = pres.sum(0) + visc.sum(0) + np.array([0.0, -9.81])
@@ -144,3 +153,32 @@ def test_hydrostatic_pressure_3d():
     sim.advance_to(0.4)
     errors = hydrostatic_errors(sim, (0.03, 0.05, 0.08))
     assert max(abs(e) for e in errors) < 0.05, errors
+
+
+def test_a_jet_onto_a_thin_floor_stays_out_of_the_wall():
+    """A 2 m/s water jet 10 mm wide falls 60 mm onto a floor of 3 wall layers at the default
+    sound speed (10 x the expected speed) for 0.5 s: no particle ever reaches the wall layers
+    (below the box's face, half a spacing above the top layer). Before the wall repulsion reached
+    3 dx / 4, particles slipped between the floor's particles from t = 0.065 s and ten had gone
+    through it by 0.38 s."""
+    from taichi_cast.case import case_from_dict
+    case = case_from_dict({
+        "schema": 1, "name": "jet", "dim": 2, "end_time": 0.5,
+        "domain": {"lower": [0, 0], "upper": [0.3, 0.1], "wall_layers": 3},
+        "sph": {"spacing": 0.002},
+        "inlet": {"shape": "disc", "centre": [0.15, 0.06], "normal": [0.0, -1.0],
+                  "radius": 0.005, "material": "water", "temperature": 20.0, "velocity": 2.0,
+                  "stop": "time", "stop_time": 0.5},
+        "output": {"fps": 200}})
+    sim = Simulation(case)
+    assert sim.res.sound_speed == pytest.approx(10 * np.sqrt(2.0 ** 2 + 2 * 9.81 * 0.06))
+    lowest = np.inf
+    for k in range(100):
+        sim.advance_to(0.005 * (k + 1))
+        snap = sim.snapshot()
+        fluid = snap["x"][snap["kind"] == FLUID]
+        if len(fluid):
+            lowest = min(lowest, float(fluid[:, 1].min()))
+    assert sim.t == pytest.approx(0.5)
+    assert len(fluid) > 2500                          # the jet ran the whole time
+    assert lowest > 0.0, lowest

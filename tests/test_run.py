@@ -174,23 +174,3 @@ def test_one_version_string_from_the_package_metadata():
             "print(taichi_cast.__version__)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "0+unknown", r.stderr
-
-
-def test_run_json_reports_the_viscosity_ratio(tmp_path):
-    """numerics.viscosity_ratio: the artificial viscosity's equivalent over the liquid's own.
-    Water in a dam break (no solidification) has one ratio everywhere, rho0 alpha h c / (2 xi
-    mu): the mean, p95 and max say it."""
-    import json
-
-    from taichi_cast import run_case
-    from taichi_cast.case import load_case, quick_case
-    from taichi_cast.setup.resolve import resolve
-    case = quick_case(load_case(MOULDS / "dambreak_2d.toml"))
-    run_case(case, tmp_path / "o", quiet=True, render=False)
-    got = json.loads((tmp_path / "o" / "run.json").read_text())["numerics"]["viscosity_ratio"]
-    mt = resolve(case).materials
-    want = mt.mu_art[0] / mt.mu[0]
-    assert want > 50                                # today's default alpha = 0.02 (issue 15)
-    assert got["mean"] == pytest.approx(want, rel=1e-4)
-    assert got["max"] == pytest.approx(want, rel=1e-4)
-    assert got["p95"] == pytest.approx(want, rel=0.05) and got["samples"] > 1000

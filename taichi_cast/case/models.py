@@ -48,8 +48,17 @@ class SPHSettings(_Strict):
         None, gt=0,
         description="largest flow speed expected, m/s; default sqrt(2 g H) of the liquid's height")
     artificial_viscosity: float = Field(
-        0.02, ge=0.0, le=1.0,
-        description="Monaghan alpha, added as an equivalent viscosity in the eq. (17) term")
+        0.0, ge=0.0, le=1.0,
+        description="Monaghan alpha, added as an equivalent viscosity rho0 alpha h c / (2 xi) "
+                    "in the eq. (17) term; 0 (the default) leaves the melt its own viscosity "
+                    "and the turbulence model")
+    turbulence: Literal["sps", "none"] = Field(
+        "sps", description="'sps': Smagorinsky sub-particle-scale eddy viscosity "
+                           "nu_t = (C_s dx)^2 |S| added to the melt's (Dalrymple & Rogers 2006) "
+                           "| 'none': the melt's viscosity alone")
+    smagorinsky_constant: float = Field(
+        0.12, ge=0.0, le=0.5, description="C_s of the 'sps' model (0.12: Dalrymple & Rogers "
+                                          "2006, DualSPHysics)")
     density_diffusion: float = Field(
         0.1, ge=0.0, le=1.0,
         description="delta-SPH coefficient delta for the continuity density; 0 = off")

@@ -19,7 +19,7 @@ from .inflow import plan_inlet
 
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 334  # 3D: props 20 + state 76 + record 20 (each twice, for sorting) + work 92 + grid 8
+BYTES_PER_PARTICLE = 346  # 3D: props 20 + state 80 + record 20 (each twice, for sorting) + work 96 + grid 8
 MAX_CELLS = 200_000_000
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
@@ -89,11 +89,13 @@ class Resolved:
     interface_htc: float = 0.0         # metal/mould h_c, W/m^2/K (0: perfect contact)
     interface_htc_source: str = ""     # given, or the default's source
     # the kernels' other constants
-    repulsion_r0: float = 0.0          # Monaghan (1994) wall repulsion range, dx / 2
+    repulsion_r0: float = 0.0          # Monaghan (1994) wall repulsion range, 3 dx / 4
     delta: float = 0.0                 # delta-SPH coefficient (sph.density_diffusion)
     delta_hc: float = 0.0              # delta h c of the density diffusion term
     touch_r2: float = 0.0              # (1.5 dx)^2: melt this close to solid touches it
     particle_volume: float = 0.0       # dx^d, a mould particle's volume
+    sps_coefficient: float = 0.0       # (C_s dx)^2 of the Smagorinsky eddy viscosity (0: off)
+    nu_max: float = 0.0                # largest kinematic viscosity without the eddy part
 
 
 def _box_corners(lower, upper) -> np.ndarray:
@@ -150,8 +152,10 @@ def resolve(case: Case) -> Resolved:
                    max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
                    eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
                    thermal_active=thermal_active, warnings=warnings,
-                   repulsion_r0=0.5 * dx, delta=delta, delta_hc=delta * h0 * c,
-                   touch_r2=float((TOUCH_RADIUS * dx) ** 2), particle_volume=float(dx ** dim))
+                   repulsion_r0=0.75 * dx, delta=delta, delta_hc=delta * h0 * c,
+                   touch_r2=float((TOUCH_RADIUS * dx) ** 2), particle_volume=float(dx ** dim),
+                   sps_coefficient=(float((case.sph.smagorinsky_constant * dx) ** 2)
+                                    if case.sph.turbulence == "sps" else 0.0))
     resolve_materials(case, res)
     return res
 
@@ -194,8 +198,11 @@ def resolve_materials(case: Case, res: Resolved):
     # the viscous limit with the largest viscosity solidification can give (eq. 17 term)
     mu_top = mu * (res.kd_factor_max if res.thermal_active else 1.0)
     nu_max = float(np.max((mu_top + mu_art) / rho0))
+    # the eddy viscosity varies from particle to particle: the harmonic mean is needed
     res.uniform_mu = bool(np.all(mu == mu[0]) and np.all(mu_art == mu_art[0])
-                          and not res.solidifying)
+                          and not res.solidifying and res.sps_coefficient == 0.0)
+    res.nu_max = nu_max
+    # the eddy viscosity's share of the viscous limit is added per step (flow.time_step)
     res.dt_visc = 0.125 * res.h0 ** 2 / nu_max if nu_max > 0 else 1e30
     res.dt_cfl_c = case.sph.cfl * res.h0
     dt_flow_max = min(res.dt_cfl_c / res.sound_speed, res.dt_visc)
@@ -360,6 +367,7 @@ class Switches:
     thermal_active: bool           # heat is conducted at all
     mould_thermal: bool            # the mould conducts
     solidifying: bool              # melt can freeze (and its viscosity rises)
+    sps: bool                      # the Smagorinsky eddy viscosity (sph.turbulence = 'sps')
     exterior_mode: int             # the mould's outer surface: 0 adiabatic, 1 fixed, 2 convection
     has_inlet: bool
     rim_spill: bool                # an STL opening: melt over the rim beside it has spilled
@@ -377,5 +385,6 @@ class Switches:
             extrapolated_walls=case.sph.boundary == "extrapolated",
             uniform_mu=res.uniform_mu, thermal_active=res.thermal_active,
             mould_thermal=res.mould_thermal, solidifying=res.solidifying,
+            sps=res.sps_coefficient > 0.0,
             exterior_mode=exterior, has_inlet=layout.inlet is not None,
             rim_spill=layout.spill.rim_spill, top_open=layout.spill.top_open)

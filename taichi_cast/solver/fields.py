@@ -3,7 +3,8 @@
 Per particle (struct fields, sorted together into cell order every `sort_every` steps):
     props   what never changes (id, material, mass, exposed outer faces; `kind` changes once,
             when melt freezes, leaves through an outlet or enters from the inlet)
-    state   what evolves: x, v, rho, T, H (f64), f_s and the Verlet scheme's level n-1 values
+    state   what evolves: x, v, rho, T, H (f64), f_s, the Verlet scheme's level n-1 values and
+            the strain rate |S| of the last rates pass (the next step's eddy viscosity)
     record  what is written once per particle: freezing and solidification times, the cooling
             rate and thermal gradient at t_solid (Niyama), the first cold-shut contact
     work    recomputed every step, never sorted: rates, pressure, smoothing length, mu, k, ...
@@ -39,13 +40,13 @@ class ParticleFields:
                                        exposed=ti.i32)
         self.state_t = ti.types.struct(x=vec, v=vec, rho=ti.f32, T=ti.f32, H=ti.f64, fs=ti.f32,
                                        v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
-                                       drho_diss_prev=ti.f32)
+                                       drho_diss_prev=ti.f32, strain=ti.f32)
         self.record_t = ti.types.struct(t_frozen=ti.f32, t_solid=ti.f32, cooling_rate=ti.f32,
                                         gradient=ti.f32, t_cold_shut=ti.f32)
         self.work_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, p=ti.f32,
                                       p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32, mu=ti.f32,
                                       k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32,
-                                      normal=vec, shepard=ti.f32)
+                                      normal=vec, shepard=ti.f32, mu_t=ti.f32)
         self.props = self.props_t.field(shape=n)
         self.state = self.state_t.field(shape=n)
         self.record = self.record_t.field(shape=n)
@@ -70,7 +71,7 @@ class ParticleFields:
         self.health = ti.types.struct(
             dt_free_min=ti.f64,                         # smallest dt before frame clamping
             nan_count=ti.i32, escaped=ti.i32, escaped_example=ti.i32, rho_dev=ti.f32,
-            h_capped=ti.i32, a_max=ti.f32, v_max=ti.f32).field(shape=())
+            h_capped=ti.i32, a_max=ti.f32, v_max=ti.f32, nu_t_max=ti.f32).field(shape=())
         self.tally = ti.types.struct(
             momentum_frozen=ti.types.vector(dim, ti.f64),
             e_exterior=ti.f64,                          # heat gained through the outer surface

@@ -20,6 +20,18 @@ the rates of one fused neighbour pass, and the time integration.
   d = 3 up to 1 %, so 2D uses xi = (d + 2) = 4. Monaghan's artificial viscosity alpha, when
   asked for, is the same term with the equivalent viscosity mu_art = rho_0 alpha h c / (2 xi) added
   to the physical mu: it damps the acoustic noise of weak compressibility.
+- Turbulence: the melt keeps its own viscosity; what the particles cannot resolve is the
+  sub-particle-scale (SPS) model of Dalrymple & Rogers (2006, Coastal Eng. 53:141) in its
+  eddy-viscosity form, Smagorinsky's nu_t = (C_s dx)^2 |S|, |S| = sqrt(2 S_ab S_ab), C_s = 0.12
+  (as DualSPHysics' laminar+SPS option). The strain rate comes from the velocity gradient
+  grad v_i = sum_j (m_j / rho_j) (v_j - v_i) (x) grad_i W_ij gathered in the same fused pass and
+  used one step later (kept in the state, so it follows the particle through a reorder); nu_t
+  enters eq. (17)'s term with the melt's mu (the pair's harmonic mean), the isotropic part of
+  the SPS stress is absorbed into the pressure, and its share of the viscous time-step limit is
+  taken every step. Monaghan's artificial viscosity (below) is off by default.
+- Walls meet each melt as that melt: in a liquid-wall pair the wall's mass and density are scaled
+  to the liquid's reference density (the walls carry the first melt's) and its viscosity is the
+  liquid's own.
 - eta^2 = 0.01 h^2 as in physics.md.
 - Weak compressibility makes acoustic noise; two standard measures keep it small. (a) The liquid
   starts in hydrostatic equilibrium (setup/layout.py). (b) With the continuity density (16), an
@@ -69,12 +81,19 @@ class Flow:
         self.dt_visc = res.dt_visc
         self.dt_heat = res.dt_heat
         self.gravity = ti.Vector(res.gravity, dt=ti.f32)
+        self.sps_coefficient = float(res.sps_coefficient)
+        self.nu_max = float(res.nu_max)
+        self.wall_material = len(res.materials.names) - 1    # the walls' row of the table
         vec = fields.vec
         # what the force pass carries per particle i through its neighbour loop: the sums
         # (conservative and dissipative parts apart, see the time integration) and i's own values
-        self.pair_acc_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, v=vec,
-                                          rho=ti.f32, p_rho2=ti.f32, mu=ti.f32, rho0=ti.f32,
-                                          kind=ti.i32, material=ti.i32)
+        # (and, with the eddy viscosity, the velocity gradient)
+        members = dict(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, v=vec, rho=ti.f32,
+                       p_rho2=ti.f32, mu=ti.f32, rho0=ti.f32, wall_scale=ti.f32, kind=ti.i32,
+                       material=ti.i32)
+        if switches.sps:
+            members["grad_v"] = ti.types.matrix(self.dim, self.dim, ti.f32)
+        self.pair_acc_t = ti.types.struct(**members)
 
     # ------------------------------------------------------------ per-particle terms
     @ti.func
@@ -91,6 +110,18 @@ class Flow:
         (the same cap as the viscous time-step limit's, setup/resolve.py)."""
         fs_c = ti.min(ti.min(fs, self.f.mat.fs_crit[m]), KD_FS_CAP)
         return mu * ti.pow(1.0 - fs_c / KD_PACKING, -KD_EXPONENT)
+
+    @ti.func
+    def eddy_viscosity(self, rho, strain):
+        """Smagorinsky eddy viscosity of the SPS model (Dalrymple & Rogers 2006, eqs. 8-9):
+        mu_t = rho (C_s dx)^2 |S|."""
+        return rho * self.sps_coefficient * strain
+
+    @ti.func
+    def strain_rate(self, grad_v):
+        """|S| = sqrt(2 S_ab S_ab) with S = (grad v + grad v^T) / 2."""
+        S = 0.5 * (grad_v + grad_v.transpose())
+        return ti.sqrt(2.0 * (S * S).sum())
 
     @ti.func
     def smoothing_length(self, ratio):
@@ -129,7 +160,10 @@ class Flow:
     @ti.func
     def wall_repulsion(self, r, r2, xij):
         """Monaghan (1994, J. Comput. Phys. 110:399, sect. 4) Lennard-Jones wall force,
-        p1 = 12, p2 = 4: D [(r0/r)^12 - (r0/r)^4] r_vec / r^2 with r0 = dx / 2, D = (c/10)^2."""
+        p1 = 12, p2 = 4: D [(r0/r)^12 - (r0/r)^4] r_vec / r^2 for r < r0, D = (c/10)^2, r0 = 3 dx / 4:
+        a particle squeezing midway between two wall particles of the lattice is dx / 2 from
+        each, where r0 = dx / 2 gave no force at all (a 2 m/s jet then went through a 3-layer
+        floor at the default sound speed); liquid at rest, about dx from the wall, feels none."""
         s = self.r0 / r
         s2 = s * s
         s4 = s2 * s2
@@ -138,7 +172,9 @@ class Flow:
     # ------------------------------------------------------------ passes
     @ti.kernel
     def equation_of_state(self, n: ti.i32, take_summed: ti.i32):
-        """Pressure (eqs. 21-22), viscosity (with solidification) and smoothing length (eq. 20)."""
+        """Pressure (eqs. 21-22), viscosity (with solidification and the eddy viscosity of the
+        last strain rate) and smoothing length (eq. 20)."""
+        self.f.health.nu_t_max[None] = 0.0
         for i in range(n):
             m = self.f.props.material[i]
             rho = self.f.state.rho[i]
@@ -153,7 +189,13 @@ class Flow:
             if ti.static(self.sw.solidifying):
                 if self.f.props.kind[i] != WALL:
                     mu = self.suspension_viscosity(mu, self.f.state.fs[i], m)
-            self.f.work.mu[i] = mu + self.f.mat.mu_art[m]
+            mu_t = 0.0
+            if ti.static(self.sw.sps):
+                if self.f.props.kind[i] == FLUID:
+                    mu_t = self.eddy_viscosity(rho, self.f.state.strain[i])
+                    ti.atomic_max(self.f.health.nu_t_max[None], mu_t / rho)
+            self.f.work.mu_t[i] = mu_t
+            self.f.work.mu[i] = mu + self.f.mat.mu_art[m] + mu_t
             h = self.h0
             if ti.static(self.sw.variable_h):
                 h = self.smoothing_length(rho / self.f.mat.rho0[m])
@@ -204,20 +246,29 @@ class Flow:
             grad = xij * (dwdr_cubic(r, h, self.dim) / r)                # eq. (9)
             vij = acc.v - self.f.state.v[j]
             mj = self.f.props.mass[j]
-            acc.drho += self.continuity(mj, vij, grad)                   # eq. (16)
             rho_j = self.f.state.rho[j]
+            p_rho2_j = self.f.work.p_rho2[j]
+            if kind_j == WALL and acc.kind == FLUID:
+                # the wall as this melt (module docstring): exact for the first melt (scale 1)
+                mj *= acc.wall_scale
+                rho_j *= acc.wall_scale
+                p_rho2_j /= acc.wall_scale * acc.wall_scale
+            acc.drho += self.continuity(mj, vij, grad)                   # eq. (16)
             if ti.static(self.sw.density_mode == 0 and self.delta > 0.0):
                 if acc.kind == FLUID and kind_j == FLUID and \
                         acc.material == self.f.props.material[j]:
                     acc.drho_diss += self.density_diffusion(acc.rho, rho_j, acc.rho0, mj, xij,
                                                             r2, grad)
             if acc.kind == FLUID:
-                f = self.pressure_force(mj, acc.p_rho2, self.f.work.p_rho2[j], grad)
-                # harmonic mean of mu
+                if ti.static(self.sw.sps):
+                    acc.grad_v += (mj / rho_j) * (-vij).outer_product(grad)
+                f = self.pressure_force(mj, acc.p_rho2, p_rho2_j, grad)
+                # harmonic mean of mu; a wall takes the liquid's own
                 mu_ij = 2.0 * acc.mu
                 if ti.static(not self.sw.uniform_mu):
-                    mu_j = self.f.work.mu[j]
-                    mu_ij = 4.0 * acc.mu * mu_j / (acc.mu + mu_j + 1e-30)
+                    if kind_j != WALL:
+                        mu_j = self.f.work.mu[j]
+                        mu_ij = 4.0 * acc.mu * mu_j / (acc.mu + mu_j + 1e-30)
                 acc.a_diss += self.cleary_viscosity(mj, acc.rho, rho_j, mu_ij, vij, xij, r2, grad)
                 if kind_j == WALL and r < self.r0:
                     f += self.wall_repulsion(r, r2, xij)
@@ -234,10 +285,12 @@ class Flow:
             m = self.f.props.material[i]
             xi = self.f.state.x[i]
             zero = ti.Vector.zero(ti.f32, self.dim)
+            rho0 = self.f.mat.rho0[m]
             acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0,
                                   v=self.f.state.v[i], rho=self.f.state.rho[i],
                                   p_rho2=self.f.work.p_rho2[i], mu=self.f.work.mu[i],
-                                  rho0=self.f.mat.rho0[m], kind=kind_i, material=m)
+                                  rho0=rho0, wall_scale=rho0 / self.f.mat.rho0[self.wall_material],
+                                  kind=kind_i, material=m)
             # a wall particle's density changes only through liquid near it, and only dynamic
             # boundary particles need that change (extrapolated walls take it from the boundary)
             scan = kind_i == FLUID
@@ -253,6 +306,8 @@ class Flow:
                 a_diss = acc.a_diss
                 ti.atomic_max(self.f.health.a_max[None], (a + a_diss).norm())
                 ti.atomic_max(self.f.health.v_max[None], acc.v.norm())
+                if ti.static(self.sw.sps):
+                    self.f.state.strain[i] = self.strain_rate(acc.grad_v)
             self.f.work.a[i] = a
             self.f.work.a_diss[i] = a_diss
             self.f.work.drho[i] = acc.drho
@@ -267,6 +322,8 @@ class Flow:
         if self.f.health.a_max[None] > 0.0:
             dt = ti.min(dt, 0.25 * ti.sqrt(h0 / self.f.health.a_max[None]))       # force limit
         dt = ti.min(dt, self.dt_visc)                                            # viscous limit
+        if ti.static(self.sw.sps):                                  # with the eddy viscosity
+            dt = ti.min(dt, 0.125 * h0 * h0 / (self.nu_max + self.f.health.nu_t_max[None]))
         dt = ti.min(dt, self.dt_heat)                                            # diffusion limit
         ti.atomic_min(self.f.health.dt_free_min[None], dt)   # the watchdog's time-step collapse
         remaining = t_target - self.f.clock.t[None]
