@@ -182,3 +182,35 @@ def test_a_jet_onto_a_thin_floor_stays_out_of_the_wall():
     assert sim.t == pytest.approx(0.5)
     assert len(fluid) > 2500                          # the jet ran the whole time
     assert lowest > 0.0, lowest
+
+
+def _heavy_tank(water_first, dx=0.0025):
+    """2D tank of a melt 2.5 x denser than water, 50 mm deep; with water_first, two rows of water
+    float on it and, listed first, give the walls their material."""
+    from taichi_cast.case import case_from_dict
+    blocks = [{"material": "heavy", "lower": [0, 0], "upper": [0.1, 0.05]}]
+    if water_first:
+        blocks.insert(0, {"material": "water", "lower": [0, 0.05],
+                          "upper": [0.1, 0.05 + 2 * dx]})
+    return case_from_dict({
+        "schema": 1, "name": "two_melts", "dim": 2, "end_time": 0.5,
+        "domain": {"lower": [0, 0], "upper": [0.1, 0.1]}, "sph": {"spacing": dx},
+        "materials": {"heavy": {"base": "water", "density": 2500.0}}, "fluid": blocks})
+
+
+def test_walls_meet_a_second_melt_as_that_melt():
+    """The walls carry the first melt's material. A denser second melt on them rests as it does
+    alone: its bottom row and its left column within 0.05 dx of the single-melt tank's after
+    0.5 s. (When the walls took water's density, the wall pressure term pushed the dense melt
+    6 x too hard and the tank went unstable at step 125.)"""
+    dx = 0.0025
+    rows = []
+    for water_first in (False, True):
+        sim = Simulation(_heavy_tank(water_first, dx))
+        sim.advance_to(0.5)
+        snap = sim.snapshot()
+        heavy = (snap["kind"] == FLUID) & (snap["material"] == (1 if water_first else 0))
+        x = snap["x"][heavy]
+        rows.append((x[x[:, 1] < dx, 1].mean() / dx, x[x[:, 0] < dx, 0].mean() / dx))
+    (bottom_alone, side_alone), (bottom, side) = rows
+    assert abs(bottom - bottom_alone) < 0.05 and abs(side - side_alone) < 0.05, rows

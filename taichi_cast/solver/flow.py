@@ -29,9 +29,9 @@ the rates of one fused neighbour pass, and the time integration.
   enters eq. (17)'s term with the melt's mu (the pair's harmonic mean), the isotropic part of
   the SPS stress is absorbed into the pressure, and its share of the viscous time-step limit is
   taken every step. Monaghan's artificial viscosity (below) is off by default.
-- Walls meet each melt as that melt: in a liquid-wall pair the wall's mass and density are scaled
-  to the liquid's reference density (the walls carry the first melt's) and its viscosity is the
-  liquid's own.
+- Walls meet each melt as that melt: the walls' table row is the first melt's, so for another
+  melt a liquid-wall pair takes the wall's density from its pressure by that melt's eq. (21) and
+  its mass as that density times the lattice volume; the wall's viscosity is the liquid's own.
 - eta^2 = 0.01 h^2 as in physics.md.
 - Weak compressibility makes acoustic noise; two standard measures keep it small. (a) The liquid
   starts in hydrostatic equilibrium (setup/layout.py). (b) With the continuity density (16), an
@@ -46,7 +46,7 @@ the rates of one fused neighbour pass, and the time integration.
 import taichi as ti
 
 from ..kinds import FLUID, INLET, WALL
-from ..setup.resolve import KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
+from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
 
 VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
@@ -84,6 +84,7 @@ class Flow:
         self.sps_coefficient = float(res.sps_coefficient)
         self.nu_max = float(res.nu_max)
         self.wall_material = len(res.materials.names) - 1    # the walls' row of the table
+        self.particle_volume = float(res.particle_volume)
         vec = fields.vec
         # what the force pass carries per particle i through its neighbour loop: the sums
         # (conservative and dissipative parts apart, see the time integration) and i's own values
@@ -248,11 +249,13 @@ class Flow:
             mj = self.f.props.mass[j]
             rho_j = self.f.state.rho[j]
             p_rho2_j = self.f.work.p_rho2[j]
-            if kind_j == WALL and acc.kind == FLUID:
-                # the wall as this melt (module docstring): exact for the first melt (scale 1)
-                mj *= acc.wall_scale
-                rho_j *= acc.wall_scale
-                p_rho2_j /= acc.wall_scale * acc.wall_scale
+            if kind_j == WALL and acc.kind == FLUID and acc.wall_scale != 1.0:
+                # a melt other than the one the walls were given: the wall as this melt
+                # (module docstring), its density from its pressure by this melt's eq. (21)
+                p_j = self.f.work.p[j]
+                rho_j = acc.rho0 * ti.pow(1.0 + p_j / self.f.mat.B[acc.material], 1.0 / GAMMA)
+                mj = rho_j * self.particle_volume
+                p_rho2_j = p_j / (rho_j * rho_j)
             acc.drho += self.continuity(mj, vij, grad)                   # eq. (16)
             if ti.static(self.sw.density_mode == 0 and self.delta > 0.0):
                 if acc.kind == FLUID and kind_j == FLUID and \
