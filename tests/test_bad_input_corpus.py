@@ -86,6 +86,12 @@ def _corpus():
                                  ["sph.spacingg", "spacing"])
     # STL files
     c["stl/missing"] = (lambda tmp: ["mould", str(tmp / "nope.stl")], ["does not exist"])
+    c["stl/a_folder"] = (lambda tmp: ["mould", str(tmp)], ["is a folder", "STL file inside"])
+    c["stl/case_names_a_folder"] = (lambda tmp: _run_case(tmp, GOOD + (
+        '\n[mould]\nstl = "."\nsection = {normal = "y", offset = 0.0}\n')),
+        ["mould.stl = ", "is a folder", "STL file inside"])
+    c["case/a_folder"] = (lambda tmp: ["run", str(tmp), "--out", str(tmp / "o")],
+                          ["is a folder", ".toml case file"])
     c["stl/empty"] = (lambda tmp: ["mould", str(_bytes(tmp, b""))], ["empty"])
     c["stl/not_stl"] = (lambda tmp: ["mould", str(_bytes(tmp, b"\x89PNG\r\n\x1a\n" + bytes(300)))],
                         ["STL"])

@@ -128,6 +128,9 @@ def read_case_data(path: str | Path) -> dict:
     """The raw (unvalidated) data of a TOML case file, with clear errors for a missing file or
     bad syntax."""
     p = Path(path)
+    if p.is_dir():
+        raise CaseError(f"case file '{p}' is a folder: give the path of a .toml case file (for "
+                        f"a run folder's case, its case.toml).")
     if not p.is_file():
         raise CaseError(f"case file '{p}' does not exist: give the path of a .toml case "
                         f"(bundled ones are in moulds/).")

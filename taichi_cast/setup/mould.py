@@ -111,6 +111,9 @@ def load_mesh(path, units="m", scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0
     import trimesh
 
     p = Path(path)
+    if p.is_dir():
+        raise MouldError(f"mould STL '{p}' is a folder, not a file: give the path of the STL file "
+                         f"inside it (relative to the case file).")
     if not p.is_file():
         raise MouldError(f"mould STL '{p}' does not exist: give the path of an STL file (relative "
                          f"to the case file).")
@@ -252,6 +255,9 @@ def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: b
     """Sample the case's STL mould (a `case.Mould` with `stl`) onto the lattice of spacing dx with
     `layers` wall layers."""
     path = (case_dir / mould.stl) if not Path(mould.stl).is_absolute() else Path(mould.stl)
+    if path.is_dir():
+        raise MouldError(f"mould.stl = '{mould.stl}' is a folder ({path}), not a file: give the "
+                         f"path of the STL file inside it, relative to the case file.")
     if not path.is_file():
         raise MouldError(f"mould.stl = '{mould.stl}' does not exist (looked for {path}): give "
                          f"the path of an STL file, relative to the case file.")
