@@ -219,7 +219,9 @@ class Reports:
             pool_exhausted_at=ps.pool_exhausted_at if ps else None,
             nominal_gate_area=inlet_area(self.case) if shot else None,
             plunger_travel=ps.plunger_travel if ps else 0.0,
-            shot_history=ps.shot_history if ps else [])
+            shot_history=ps.shot_history if ps else [],
+            heat_only_reason=self.stage_state.heat_only_reason,
+            cup=self.fill.opening_cells > 0)
 
     def fill_map(self) -> dict:
         """The cavity lattice and when each cell first held melt (-1: never), for fill-time maps."""

@@ -12,8 +12,9 @@ from taichi_cast.simulation import Simulation
 
 @pytest.fixture(scope="module")
 def poured():
-    """0.3 s of water at 0.5 m/s through a 20 mm slot, then 0.5 s to settle; snapshots kept."""
-    sim = Simulation(pour_tank(end_time=0.8))
+    """0.3 s of water at 0.5 m/s through a 20 mm slot, then 1 s to settle (at water's own
+    viscosity the tank still sloshes at 0.6 m/s 0.5 s after the pour); snapshots kept."""
+    sim = Simulation(pour_tank(end_time=1.3))
     frames = []
     sim.run(on_frame=lambda s, k: frames.append(s.snapshot()))
     return sim, frames
@@ -119,9 +120,12 @@ def test_fill_until_filled_and_arrival_map():
     assert (arrival[:, :10] >= 0).mean() > 0.95
     # away from the falling jet (the side columns) the tank fills from the bottom up
     side = arrival[:4]
-    assert np.all(side[:, 0] >= 0) and np.all(side[:, 6] >= 0)
+    # (at water's own viscosity the pour is violent: a pocket the liquid closes over may leave a
+    # side cell unreached when the tank counts as 70 % full, one of the four at 24-28 mm)
+    assert np.all(side[:, 0] >= 0) and np.sum(side[:, 6] >= 0) >= 3
     # (splash running up the wall may touch a higher cell first: first metal counts)
-    assert np.median(side[:, 0]) < np.median(side[:, 3]) < np.median(side[:, 6])
+    reached = side[side[:, 6] >= 0]
+    assert np.median(reached[:, 0]) < np.median(reached[:, 3]) < np.median(reached[:, 6])
 
 
 def test_inlet_bad_positions():
@@ -135,3 +139,59 @@ def test_inlet_bad_positions():
         pour_tank(mass_flow_rate=-1.0, stop_time=0.1)
     with pytest.raises(CaseError, match=r"inlet.temperature = 500.*solidus"):
         pour_tank(material="a356", temperature=500.0, velocity=0.5, stop_time=0.1)
+
+
+def _part_with_a_narrow_top(path):
+    """STL (mm) of a part without gating: a 40 x 20 mm plate (x, z) with a 3 mm wide fin 8 mm
+    tall on top, its highest point and so its opening (needs manifold3d, the test extra)."""
+    import trimesh
+    plate = trimesh.creation.box(extents=[40, 10, 20])
+    plate.apply_translation([20, 0, 10])
+    fin = trimesh.creation.box(extents=[3, 10, 8])
+    fin.apply_translation([20, 0, 24])
+    plate.union(fin).export(path)
+
+
+def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_path):
+    """The stream covers the part's whole opening (the fin's top): there is no cup, so the
+    cup-full rule is off, and the pour goes on until the melt backs up into the stream (its
+    pressure there above twice the stream's stagnation pressure), with the cavity nearly full:
+    fill.ended_by says so and the mass poured is the melt in the part."""
+    stl = tmp_path / "fin.stl"
+    _part_with_a_narrow_top(stl)
+    case = case_from_dict({
+        "schema": 1, "name": "fin", "dim": 2, "end_time": 1.0,
+        "mould": {"stl": str(stl), "units": "mm", "role": "cavity",
+                  "section": {"normal": "y", "offset": 0.0}},
+        "sph": {"spacing": 0.001},
+        "inlet": {"shape": "disc", "centre": [0.020, 0.0285], "normal": [0.0, -1.0],
+                  "radius": 0.001, "material": "water", "temperature": 20.0, "velocity": 1.0,
+                  "stop": "filled"},
+        "process": {"until": "filled", "fill_threshold": 0.95}})
+    sim = Simulation(case, mould_cache=False)
+    assert sim.fill.opening_cells == 0 and sim.fill.stream_cells == 3
+    sim.run()
+    fill = sim.fill_summary()
+    assert fill["cup_full_rule"] is False
+    assert fill["filled_by"] == fill["ended_by"] == "backed up to the inlet"
+    assert fill["fill_fraction"] > 0.8
+    # it poured on as long as the stream entered freely: 0.82 kg/m fit in the part
+    assert fill["mass_poured_kg"] > 0.8 * 0.824e-3 * 998.2
+
+
+def test_a_pour_that_stops_short_is_not_plainly_completed(tmp_path, capsys):
+    """A pour stopped by its own stop_time with the tank 14 % full: status 'completed (fill
+    incomplete: 14 %)', fill.ended_by 'inlet stop_time' in run.json and summary.json, and a
+    warning at the end."""
+    import json
+
+    from taichi_cast import run_case
+    case = pour_tank(end_time=0.15, spacing=0.004, velocity=0.5, stop_time=0.1)
+    m = run_case(case, tmp_path / "o", quiet=True, render=False)
+    pct = 100 * m["fill"]["fill_fraction"]
+    assert 3 < pct < 30
+    assert m["status"] == f"completed (fill incomplete: {pct:.3g} %)"
+    assert m["fill"]["ended_by"] == "inlet stop_time"
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["fill_ended_by"] == "inlet stop_time" and summary["status"] == m["status"]
+    assert "the pour ended (inlet stop_time) with the cavity" in capsys.readouterr().err

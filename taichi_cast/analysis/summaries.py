@@ -55,18 +55,45 @@ def outflow_summary(names: list[str], count: np.ndarray, mass: np.ndarray, heat:
 
 
 # ----------------------------------------------------------- fill
+def pour_ended_by(*, fill_time: float | None, fill_reason: str | None, plan,
+                  pour_stopped_at: float | None, pool_exhausted_at: float | None,
+                  heat_only_reason: str | None) -> str | None:
+    """Why the pour ended, for `fill.ended_by`: the fill (threshold or cup full), the pool of
+    particles running out, the inlet's own stop (time or mass), the flow stopping (heat-only
+    stage), or the run's end while it still poured ("end_time"). None without a pour."""
+    if plan is None:
+        return None
+    if fill_time is not None:
+        return fill_reason
+    if pool_exhausted_at is not None:
+        return "pool exhausted"
+    if pour_stopped_at is not None:
+        if heat_only_reason is not None and plan.stop == "filled":
+            return f"flow stopped ({heat_only_reason})"
+        return {"time": "inlet stop_time", "mass": "inlet stop_mass"}.get(
+            plan.stop, f"flow stopped ({heat_only_reason})")
+    return "end_time"
+
+
 def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: str | None,
                  cavity: np.ndarray, dx: float, dim: int, history: list, plan=None,
                  emitted: int = 0, pour_stopped_at: float | None = None,
                  pool_exhausted_at: float | None = None, nominal_gate_area: float | None = None,
-                 plunger_travel: float = 0.0, shot_history: list | None = None) -> dict:
+                 plunger_travel: float = 0.0, shot_history: list | None = None,
+                 heat_only_reason: str | None = None, cup: bool = False) -> dict:
     """Pour and fill numbers for run.json. plan: the inlet plan (None without a pour);
-    nominal_gate_area, plunger_travel, shot_history: for a die-casting shot."""
+    nominal_gate_area, plunger_travel, shot_history: for a die-casting shot; cup: the opening
+    is wider than the inlet's stream (the cup-full rule applies)."""
     out = {"fill_fraction": fill_fraction, "fill_time_s": fill_time,
            "filled": fill_time is not None, "filled_by": fill_reason,
+           "ended_by": pour_ended_by(fill_time=fill_time, fill_reason=fill_reason, plan=plan,
+                                     pour_stopped_at=pour_stopped_at,
+                                     pool_exhausted_at=pool_exhausted_at,
+                                     heat_only_reason=heat_only_reason),
            "cavity_volume_m3": float(cavity.sum()) * dx ** dim,
            "history": history}
     if plan is not None:
+        out["cup_full_rule"] = bool(cup)
         out.update({
             "particles_emitted": emitted, "pool": plan.pool,
             "mass_poured_kg": emitted * plan.particle_mass,

@@ -59,7 +59,7 @@ def summary(manifest: dict) -> dict:
     return {
         "case": manifest["case"], "status": manifest["status"],
         "fill_time_s": fill.get("fill_time_s"), "filled_fraction": fill.get("fill_fraction"),
-        "filled_by": fill.get("filled_by"),
+        "filled_by": fill.get("filled_by"), "fill_ended_by": fill.get("ended_by"),
         "mass_poured_kg": fill.get("mass_poured_kg"),
         "time_to_full_solidification_s": sol.get("time_to_full_solidification_s"),
         "min_melt_temperature_C": (sol.get("melt_temperature") or {}).get("min"),
@@ -391,6 +391,18 @@ class RunRecorder:
             if sim.finished and m["status"] == "completed":
                 m["status"] = ("completed (cavity full)" if case.process.until == "filled"
                                else "completed (all melt solid)")
+            fill = m["fill"]
+            if m["status"].startswith("completed") and fill.get("ended_by") is not None \
+                    and not fill["filled"]:
+                # a pour that ended short of the fill threshold is not plainly completed
+                pct = f"{100 * fill['fill_fraction']:.3g} %"
+                m["status"] = ("completed (all melt solid; fill incomplete: " + pct + ")"
+                               if m["status"] == "completed (all melt solid)"
+                               else f"completed (fill incomplete: {pct})")
+                warning = (f"the pour ended ({fill['ended_by']}) with the cavity {pct} full "
+                           f"(process.fill_threshold {case.process.fill_threshold:.3g})")
+                m["warnings"].append(warning)
+                print(f"taichi-cast: warning: {warning}", file=sys.stderr)
             if sim.steps:
                 m["particle_steps_per_s"] = sim.n * sim.steps / max(m["wall_s"], 1e-9)
             m["defects"] = sim.defect_summary()

@@ -15,6 +15,8 @@ from . import lattice
 from .inflow import InletPlan, buffer_points, plan_inlet
 from .resolve import GAMMA, Resolved
 
+OPENING_UNDER_INLET = 3     # cavity_code of the opening's cells in the inlet's stream
+
 
 @dataclass
 class SpillRule:
@@ -46,7 +48,8 @@ class ParticleLayout:
     n_wall: int
     n_pool: int
     cavity_mask: np.ndarray          # lattice cells of the cavity (the whole box without STL)
-    cavity_code: np.ndarray          # int8 per cell: 0 not cavity, 1 cavity, 2 its opening
+    cavity_code: np.ndarray          # int8 per cell: 0 not cavity, 1 cavity, 2 its opening,
+                                     # 3 the opening under the inlet's stream
     vent_mask: np.ndarray            # cavity cells through which air can leave
     spill: SpillRule
     inlet: InletPlan | None = None
@@ -125,6 +128,10 @@ def build_layout(case: Case, res: Resolved, mould_sample=None) -> ParticleLayout
     code = cavity_mask.astype(np.int8)
     if mould_sample is not None:
         code[mould_sample.opening & cavity_mask] = 2
+        if inlet is not None:
+            opening = np.argwhere(code == 2)
+            under = opening[under_the_stream(inlet, opening, lo, dx)]
+            code[tuple(under.T)] = OPENING_UNDER_INLET
     return ParticleLayout(
         x=x,
         v=np.concatenate([v_f, np.zeros_like(x_w), np.zeros((n_pool, d))]).astype(np.float32),
@@ -138,6 +145,22 @@ def build_layout(case: Case, res: Resolved, mould_sample=None) -> ParticleLayout
         n_fluid=n_fluid, n_wall=n_wall, n_pool=n_pool, cavity_mask=cavity_mask,
         cavity_code=code, vent_mask=vents(case, res, cavity_mask, mould_sample, spill),
         spill=spill, inlet=inlet, inlet_material=inlet_material)
+
+
+def under_the_stream(plan: InletPlan, cells: np.ndarray, lo, dx) -> np.ndarray:
+    """Which of the cavity lattice's cells (index rows) lie in the inlet's stream: downstream of
+    its plane and, across it, within 5/4 dx (each axis) of one of its lattice points (the
+    stream's own columns and the ring around them, where it splashes as it lands). The opening's cells there are
+    the stream's, not a pouring cup's: melt standing in them does not make a cup full, and an
+    opening the stream covers entirely has no cup (fill.py)."""
+    from scipy.spatial import cKDTree
+    if not len(cells):
+        return np.zeros(0, dtype=bool)
+    d = (cells + 0.5) * dx + np.asarray(lo) - plan.centre
+    along = d @ plan.normal
+    across = d - along[:, None] * plan.normal
+    dist, _ = cKDTree(plan.offsets).query(across, p=np.inf, distance_upper_bound=1.25 * dx)
+    return np.isfinite(dist) & (along > -dx)
 
 
 def check_inlet_position(plan: InletPlan, cavity_mask, mould_sample, lo, dx, idx_w):

@@ -90,10 +90,11 @@ class ParticleFields:
         self.inlet_speed = ti.field(ti.f32, shape=())
         # fill tracking on the cavity lattice: when each cavity cell first held melt (-1: never)
         shape = layout.cavity_mask.shape
-        self.cavity_field = ti.field(ti.i8, shape=shape)  # 1 cavity, 2 opening
+        self.cavity_field = ti.field(ti.i8, shape=shape)  # 1 cavity, 2 opening, 3 under inlet
         self.arrival = ti.field(ti.f32, shape=shape)
         self.opening_hit = ti.field(ti.i32, shape=shape)
-        self.fill = ti.types.struct(count=ti.i32, opening_count=ti.i32).field(shape=())
+        self.fill = ti.types.struct(count=ti.i32, opening_count=ti.i32,
+                                    stream_count=ti.i32).field(shape=())
 
     def upload(self, layout: ParticleLayout, res: Resolved, case):
         """The layout's particles and the material table onto the device; H from T exactly as
