@@ -26,13 +26,14 @@ from . import runtime
 from .analysis.defect_watch import DefectWatch
 from .analysis.numerics import ViscosityWatch
 from .case import Case
+from .errors import TaichiCastError
 from .kinds import VENTED
 from .reports import Reports
 from .setup.layout import build_layout
 from .setup.resolve import Switches, check_resources, prepare, resolve
 from .solver.boundary import Boundary
 from .solver.exits import Exits
-from .solver.fields import ParticleFields
+from .solver.fields import ParticleFields, misaligned
 from .solver.fill import Fill
 from .solver.flow import VERLET_EULER_EVERY, Flow
 from .solver.fronts import Fronts
@@ -108,6 +109,8 @@ class Simulation(Reports):
         self.fill = Fill(f, layout, res, case)
         self.pour = PourDriver(layout.inlet, self.inflow, f, res, case) if layout.inlet else None
         mass = f.upload(layout, res, case)
+        if arch == "vulkan":
+            self._check_layout()
         # host state, one small record each
         self.clock = Clock()
         self.stage_state = StageState()
@@ -118,6 +121,25 @@ class Simulation(Reports):
         self.thermal.update_phase(self.n_active)
         self.initial_mass = float(mass[: self.n_fluid].astype(np.float64).sum())
         self.initial_enthalpy = self.total_enthalpy()
+
+    def _device_fields(self):
+        """The solvers' attributes, among them every Taichi field of the simulation."""
+        parts = (self.fields, self.grid, self.thermal, self.inflow, self.exits, self.flow,
+                 self.boundary, self.fronts, self.fill, self.pour)
+        return [v for part in parts if part is not None for v in vars(part).values()]
+
+    def _check_layout(self):
+        """On the SPIR-V backend a member off its alignment (an f64 four bytes off, a 4-byte
+        member after a field of bytes of odd size) is read and written over its neighbour
+        (solver/fields.py): refuse to run on such a layout rather than compute with it."""
+        bad = misaligned(self._device_fields())
+        if bad:
+            raise TaichiCastError(
+                f"--arch {self.arch}: {len(bad)} field member(s) sit off their alignment in the "
+                f"device's memory layout ({', '.join(bad[:4])}), where Taichi's SPIR-V backend "
+                f"would read and write them over their neighbours. This is a bug in taichi_cast "
+                f"(solver/fields.py keeps the f64 and the byte fields in trees of their own); "
+                f"run with --arch cpu.")
 
     # ----------------------------------------------------------- stepping
     def step(self, t_target: float | None = None):

@@ -28,7 +28,7 @@ class Probe:
     def probe(self, n: ti.i32, radius: ti.f32):
         for i in range(n):
             acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-            self.grid.for_each_neighbour(i, self.x[i], radius, self.task, acc)
+            self.grid.for_each_neighbour(i, radius, self.task, acc)
             self.count[i] = ti.cast(acc[0], ti.i32)
             self.idsum[i] = ti.cast(acc[1], ti.i32)
             self.idsq[i] = acc[2]

@@ -346,6 +346,31 @@ def test_the_state_walk_finds_nested_components_and_restores_them_in_place():
     assert c.pour.phase == "waiting"
 
 
+def test_a_struct_field_whose_members_changed_is_refused():
+    """A checkpoint of a struct field with other members than the running version's (the i32
+    pad of an aligned struct, issue 15 item 3) is refused by name, nothing restored (was a
+    KeyError from Taichi's from_numpy halfway through the restore)."""
+    from dataclasses import dataclass
+
+    import taichi as ti
+
+    @dataclass
+    class Sim:
+        state: ti.Field
+        T: ti.Field
+
+    def build(**members):
+        return Sim(ti.types.struct(x=ti.f64, **members).field(shape=2), ti.field(ti.f32, shape=2))
+
+    old = build(rho=ti.f32)
+    old.T.from_numpy(np.array([1.0, 2.0], np.float32))
+    state = checkpoint.capture(old)
+    new = build(rho=ti.f32, pad=ti.i32)
+    with pytest.raises(checkpoint.CheckpointMismatch, match="'state' has members pad, rho, x"):
+        checkpoint.restore(new, state)
+    assert np.array_equal(new.T.to_numpy(), [0.0, 0.0])
+
+
 # ------------------------------------------------------------------ the watchdog
 def _water(tmp_path, **sph):
     from taichi_cast.case import case_from_dict

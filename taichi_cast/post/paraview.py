@@ -41,9 +41,9 @@ def _fields(snap: dict, sel: np.ndarray) -> dict:
 
 
 def _coords(x: np.ndarray):
-    x = np.asarray(x, np.float32)
+    x = np.asarray(x, np.float64)                    # positions are f64 as simulated
     if x.shape[1] == 2:
-        return (np.ascontiguousarray(x[:, 0]), np.zeros(len(x), np.float32),
+        return (np.ascontiguousarray(x[:, 0]), np.zeros(len(x), np.float64),
                 np.ascontiguousarray(x[:, 1]))
     return tuple(np.ascontiguousarray(x[:, k]) for k in range(3))
 

@@ -256,8 +256,15 @@ def restore(sim, state: dict):
         except (AttributeError, LookupError, TypeError, CheckpointMismatch):
             problems.append(f"no field '{text}' here")
             continue
-        if _field_kind(target) is None:
+        kind = _field_kind(target)
+        if kind is None:
             problems.append(f"'{text}' is not a Taichi field here")
+            continue
+        # a struct's members can change between versions (the i32 pad of fields.py's
+        # aligned_struct, issue 15 item 3): refused, never half restored
+        if kind == "struct" and isinstance(arr, dict) and set(arr) != set(target.keys):
+            problems.append(f"'{text}' has members {', '.join(sorted(target.keys))} here, "
+                            f"{', '.join(sorted(arr))} in the checkpoint")
             continue
         targets.append((target, arr))
     hosts = []

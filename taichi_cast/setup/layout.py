@@ -120,7 +120,7 @@ def build_layout(case: Case, res: Resolved, mould_sample=None) -> ParticleLayout
               else float(np.mean(t_f)) if len(t_f) else T_in)
     rho_init = hydrostatic_density(case, res, x_f, x_w, mats)
     pool = np.zeros(n_pool)
-    x = np.concatenate([x_f, x_w, np.zeros((n_pool, d)) + np.asarray(lo)]).astype(np.float32)
+    x = np.concatenate([x_f, x_w, np.zeros((n_pool, d)) + np.asarray(lo)]).astype(np.float64)
     spill = spill_rule(case, res, x[n_fluid:n_fluid + n_wall], mould_sample)
     code = cavity_mask.astype(np.int8)
     if mould_sample is not None:

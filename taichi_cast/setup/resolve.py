@@ -19,7 +19,7 @@ from .inflow import plan_inlet
 
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 334  # 3D: props 20 + state 76 + record 20 (each twice, for sorting) + work 92 + grid 8
+BYTES_PER_PARTICLE = 358  # 3D: props 20 + state 88 (x in f64) + record 20 (each twice, for sorting) + work 92 + grid 8
 MAX_CELLS = 200_000_000
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction

@@ -48,11 +48,10 @@ class Boundary:
         """Pressure and density of walls and frozen melt extrapolated from the liquid."""
         for i in range(n):
             if self.f.props.kind[i] != FLUID:
-                xi = self.f.state.x[i]
                 p = 0.0
-                if self.grid.moving_near(xi) > 0:
+                if self.grid.moving_near(i) > 0:
                     acc = ti.Vector([0.0, 0.0])
-                    self.grid.for_each_neighbour(i, xi, self.max_support, self._wall_task, acc)
+                    self.grid.for_each_neighbour(i, self.max_support, self._wall_task, acc)
                     if acc[1] > 0.0:
                         p = ti.max(acc[0] / acc[1], 0.0)
                 m = self.f.props.material[i]

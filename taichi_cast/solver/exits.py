@@ -27,10 +27,11 @@ class Exits:
         self.wall_top = spill.wall_top
         self.top_face = spill.top_face
         zero = [0.0] * self.dim
-        self.open_lo = ti.Vector(list(spill.open_lo) if spill.rim_spill else zero, dt=ti.f32)
-        self.open_hi = ti.Vector(list(spill.open_hi) if spill.rim_spill else zero, dt=ti.f32)
-        self.dom_lo = ti.Vector(list(np.asarray(case.domain.lower) - 0.5 * res.dx), dt=ti.f32)
-        self.dom_hi = ti.Vector(list(np.asarray(case.domain.upper) + 0.5 * res.dx), dt=ti.f32)
+        # the bounds positions meet, in f64 as positions are (fields.py)
+        self.open_lo = ti.Vector(list(spill.open_lo) if spill.rim_spill else zero, dt=ti.f64)
+        self.open_hi = ti.Vector(list(spill.open_hi) if spill.rim_spill else zero, dt=ti.f64)
+        self.dom_lo = ti.Vector(list(np.asarray(case.domain.lower) - 0.5 * res.dx), dt=ti.f64)
+        self.dom_hi = ti.Vector(list(np.asarray(case.domain.upper) + 0.5 * res.dx), dt=ti.f64)
 
     @ti.func
     def retire(self, i, k, v):

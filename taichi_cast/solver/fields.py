@@ -3,7 +3,10 @@
 Per particle (struct fields, sorted together into cell order every `sort_every` steps):
     props   what never changes (id, material, mass, exposed outer faces; `kind` changes once,
             when melt freezes, leaves through an outlet or enters from the inlet)
-    state   what evolves: x, v, rho, T, H (f64), f_s and the Verlet scheme's level n-1 values
+    state   what evolves: x (f64), v, rho, T, H (f64), f_s and the Verlet scheme's level n-1
+            values. Positions are f64: at a die-casting step (~0.4 us) an f32 position at 1 m
+            (spaced 1.2e-7 m) would not move below ~0.15 m/s. The pair loops read the
+            neighbour grid's f32 copy relative to its corner (neighbours.py), so they stay f32
     record  what is written once per particle: freezing and solidification times, the cooling
             rate and thermal gradient at t_solid (Niyama), the first cold-shut contact
     work    recomputed every step, never sorted: rates, pressure, smoothing length, mu, k, ...
@@ -13,6 +16,22 @@ Scalars, grouped: `clock` (t, dt, time of the last conduction pass), `health` (t
 counters), `tally` (liquid left, frozen, fronts met, momentum given to the mould, heat through
 the outer surface), `outlets` (per outlet and spilled: count, mass, enthalpy, speed, first
 time), `fill` (melt in the cavity and standing in the opening).
+
+Every field with an f64 member (state, mat, clock, health, tally, outlets, the outlet boxes)
+lives in a tree of its own, `f64_tree`, each struct padded to an even number of 4-byte members
+(`aligned_struct`). Taichi's SPIR-V backend (--arch vulkan) lays out a struct with its members
+sorted by size, 4-byte ones first, and no padding, lays out the fields of a tree one after
+another the same way, and addresses an f64 at its byte offset rounded down to a multiple of 8:
+an f64 four bytes off its alignment is read and written over the 4-byte member before it. The
+CPU (LLVM) pads, so nothing shows there, and the order members are declared in changes nothing.
+With x in f64 in the state struct, x[0] of every other particle overwrote drho_diss_prev and
+dambreak_2d went unstable on lavapipe within 25 steps (issue 15, item 3); before that, H overwrote
+drho_diss_prev the same way (and drho_diss_prev the low half of H), and clock, mat, health and
+the outlets sat off their alignment over their neighbours. In a tree of their own, with an even
+number of 4-byte members per struct, every container and every f64 member starts on a multiple
+of 8 whatever else a simulation allocates. The one field of bytes, the cavity lattice, has a
+tree of its own for the same reason, so that every other tree holds members of one size only.
+On Vulkan, Simulation checks the layout it got (`misaligned`).
 """
 
 import numpy as np
@@ -22,6 +41,62 @@ from ..case.materials import enthalpy
 from ..setup.layout import ParticleLayout
 from ..setup.resolve import Resolved
 
+WIDE = (ti.f64, ti.i64, ti.u64)
+
+
+def aligned_struct(**members):
+    """A struct type with an even number of 4-byte members (an i32 `pad` added where needed), so
+    that on the SPIR-V backend its f64 members, placed after the 4-byte ones, start on a
+    multiple of 8 (module docstring)."""
+    narrow = 0
+    for dtype in members.values():
+        n = getattr(dtype, "n", 1) * getattr(dtype, "m", 1)
+        base = getattr(dtype, "dtype", dtype)
+        if base not in WIDE:
+            narrow += n
+    if narrow % 2:
+        members["pad"] = ti.i32
+    return ti.types.struct(**members)
+
+
+def field_trees(objects) -> dict:
+    """The roots of the SNode trees that hold the Taichi fields among `objects`, by tree id."""
+    from taichi.lang.field import Field
+    roots = {}
+    for obj in objects:
+        if isinstance(obj, Field):
+            for m in obj._get_field_members():
+                sn = m.ptr.snode()
+                while sn.parent is not None:
+                    sn = sn.parent
+                roots[sn.get_snode_tree_id()] = sn
+    return roots
+
+
+def misaligned(objects) -> list:
+    """Members of the trees holding the Taichi fields among `objects` that sit off their own
+    size's alignment in the device layout (the offsets the arch's struct compiler gave them):
+    '<name> at byte <offset>' for each. Empty on the CPU, where LLVM pads; on Vulkan the trees
+    of this module keep it empty (module docstring)."""
+    bad = []
+
+    def walk(sn, base, strides):
+        for c in range(sn.get_num_ch()):
+            ch = sn.get_ch(c)
+            off = base + ch.offset_bytes_in_parent_cell
+            if ch.is_place():
+                size = ch.cell_size_bytes
+                if off % size or any(st % size for st in strides):
+                    bad.append(f"{ch.name()} at byte {off}")
+            else:
+                cells = 1
+                for a in range(ch.num_active_indices()):
+                    cells *= ch.get_shape_along_axis(a)
+                walk(ch, off, strides + ([ch.cell_size_bytes] if cells > 1 else []))
+
+    for root in field_trees(objects).values():
+        walk(root, 0, [])
+    return bad
 
 
 @ti.data_oriented
@@ -35,61 +110,73 @@ class ParticleFields:
         self.variable_h = bool(variable_h)
         vec = ti.types.vector(dim, ti.f32)
         self.vec = vec
+        pos = ti.types.vector(dim, ti.f64)         # positions (see the module docstring)
+        self.pos = pos
         self.props_t = ti.types.struct(id=ti.i32, kind=ti.i32, material=ti.i32, mass=ti.f32,
                                        exposed=ti.i32)
-        self.state_t = ti.types.struct(x=vec, v=vec, rho=ti.f32, T=ti.f32, H=ti.f64, fs=ti.f32,
-                                       v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
-                                       drho_diss_prev=ti.f32)
+        self.state_t = aligned_struct(x=pos, v=vec, rho=ti.f32, T=ti.f32, H=ti.f64, fs=ti.f32,
+                                      v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
+                                      drho_diss_prev=ti.f32)
         self.record_t = ti.types.struct(t_frozen=ti.f32, t_solid=ti.f32, cooling_rate=ti.f32,
                                         gradient=ti.f32, t_cold_shut=ti.f32)
         self.work_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, p=ti.f32,
                                       p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32, mu=ti.f32,
                                       k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32,
                                       normal=vec, shepard=ti.f32)
+        # the fields with f64 members, in a tree of their own (module docstring)
+        wide = ti.FieldsBuilder()
+
+        def wide_field(dtype, shape):
+            fld = dtype.field()
+            wide.dense(ti.axes(*range(len(shape))), shape).place(fld)
+            return fld
+
         self.props = self.props_t.field(shape=n)
-        self.state = self.state_t.field(shape=n)
+        self.state = wide_field(self.state_t, (n,))
         self.record = self.record_t.field(shape=n)
         self.work = self.work_t.field(shape=n)
         self.props_tmp = self.props_t.field(shape=n)
-        self.state_tmp = self.state_t.field(shape=n)
+        self.state_tmp = wide_field(self.state_t, (n,))
         self.record_tmp = self.record_t.field(shape=n)
 
         n_mat = len(res.materials.names)
-        # Structs that mix f64 with 4-byte members list the f64 ones first (no member off its
-        # 8-byte alignment), and the outlets, whose f64 members take per-particle atomic adds,
-        # are a struct of arrays: as an array of structs, step_plate_pour_2d --quick on
-        # --arch vulkan (lavapipe) went unstable at step 225 while the CPU was unaffected. A
-        # struct of arrays for every group instead broke step_plate_2d's heat-only stage there,
-        # so only the outlets are laid out so.
         # H(T) tables in f64 where they meet H
-        self.mat = ti.types.struct(
+        self.mat = wide_field(aligned_struct(
             cs=ti.f64, cl=ti.f64, Ts=ti.f64, Tl=ti.f64, Hs=ti.f64, Hl=ti.f64,
             rho0=ti.f32, mu=ti.f32, mu_art=ti.f32, B=ti.f32,
-            ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32).field(shape=n_mat)
-        self.clock = ti.types.struct(t=ti.f64, dt=ti.f64, t_heat=ti.f64).field(shape=())
-        self.health = ti.types.struct(
+            ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32), (n_mat,))
+        self.clock = wide_field(aligned_struct(t=ti.f64, dt=ti.f64, t_heat=ti.f64), ())
+        self.health = wide_field(aligned_struct(
             dt_free_min=ti.f64,                         # smallest dt before frame clamping
             nan_count=ti.i32, escaped=ti.i32, escaped_example=ti.i32, rho_dev=ti.f32,
-            h_capped=ti.i32, a_max=ti.f32, v_max=ti.f32).field(shape=())
-        self.tally = ti.types.struct(
+            h_capped=ti.i32, a_max=ti.f32, v_max=ti.f32), ())
+        self.tally = wide_field(aligned_struct(
             momentum_frozen=ti.types.vector(dim, ti.f64),
             e_exterior=ti.f64,                          # heat gained through the outer surface
             liquid_left=ti.i32,                         # melt particles with f_s < 1
             frozen_count=ti.i32,
-            front_meetings=ti.i32).field(shape=())      # surface pairs meeting, any temperature
+            front_meetings=ti.i32), ())                 # surface pairs meeting, any temperature
         # outlets (vents, overflow exits) and, in the last slot, melt spilled over the top
-        self.outlets = ti.types.struct(mass=ti.f64, enthalpy=ti.f64, mass_speed=ti.f64,
-                                       count=ti.i32, first=ti.f32).field(
-            shape=n_outlets + 1, layout=ti.Layout.SOA)
-        self.outlet_lo = ti.Vector.field(dim, ti.f32, shape=max(n_outlets, 1))
-        self.outlet_hi = ti.Vector.field(dim, ti.f32, shape=max(n_outlets, 1))
+        self.outlets = wide_field(aligned_struct(mass=ti.f64, enthalpy=ti.f64, mass_speed=ti.f64,
+                                                 count=ti.i32, first=ti.f32), (n_outlets + 1,))
+        # their boxes in f64, as positions are
+        self.outlet_lo = wide_field(pos, (max(n_outlets, 1),))
+        self.outlet_hi = wide_field(pos, (max(n_outlets, 1),))
+        self.f64_tree = wide.finalize()
         # inflow: the inlet's in-plane offsets and its current speed
         n_pts = layout.inlet.points if layout.inlet is not None else 1
         self.inlet_offsets = ti.Vector.field(dim, ti.f32, shape=n_pts)
         self.inlet_speed = ti.field(ti.f32, shape=())
         # fill tracking on the cavity lattice: when each cavity cell first held melt (-1: never)
         shape = layout.cavity_mask.shape
-        self.cavity_field = ti.field(ti.i8, shape=shape)  # 1 cavity, 2 opening
+        # 1 cavity, 2 opening; bytes, in a tree of their own: a container of a size not a
+        # multiple of 4 would put every 4-byte member after it off its alignment on the SPIR-V
+        # backend, as an f64 can be (module docstring; solidify_sand_2d and thin_lid_shot_2d
+        # went unstable on --arch vulkan within 25 steps so)
+        self.cavity_field = ti.field(ti.i8)
+        narrow = ti.FieldsBuilder()
+        narrow.dense(ti.axes(*range(len(shape))), shape).place(self.cavity_field)
+        self.i8_tree = narrow.finalize()
         self.arrival = ti.field(ti.f32, shape=shape)
         self.opening_hit = ti.field(ti.i32, shape=shape)
         self.fill = ti.types.struct(count=ti.i32, opening_count=ti.i32).field(shape=())
@@ -106,7 +193,7 @@ class ParticleFields:
         self.props.material.from_numpy(layout.material)
         self.props.mass.from_numpy(mass)
         self.props.exposed.from_numpy(layout.exposed)
-        self.state.x.from_numpy(layout.x)
+        self.state.x.from_numpy(layout.x.astype(np.float64))
         self.state.v.from_numpy(layout.v)
         self.state.v_prev.from_numpy(layout.v)
         self.state.rho_prev.from_numpy(layout.rho.astype(np.float32))
@@ -138,8 +225,8 @@ class ParticleFields:
         self.cavity_field.from_numpy(layout.cavity_code)
         self.arrival.fill(-1.0)
         if case.outlet:
-            self.outlet_lo.from_numpy(np.array([o.lower for o in case.outlet], np.float32))
-            self.outlet_hi.from_numpy(np.array([o.upper for o in case.outlet], np.float32))
+            self.outlet_lo.from_numpy(np.array([o.lower for o in case.outlet], np.float64))
+            self.outlet_hi.from_numpy(np.array([o.upper for o in case.outlet], np.float64))
         self.outlets.first.fill(-1.0)
         self.health.dt_free_min[None] = 1e30
         self.clock.t[None] = 0.0

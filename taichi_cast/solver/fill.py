@@ -30,7 +30,7 @@ class Fill:
         self.cells = max(int(layout.cavity_mask.sum()), 1)
         self.opening_cells = int((layout.cavity_code == 2).sum())
         self.inlet_speed_nominal = float(layout.inlet.speed) if layout.inlet is not None else 0.0
-        self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f32)
+        self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f64)
         self.state = FillState()
 
     def update(self, n: int, t: float, poured: bool) -> float:

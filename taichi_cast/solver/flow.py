@@ -36,6 +36,7 @@ import taichi as ti
 from ..kinds import FLUID, INLET, WALL
 from ..setup.resolve import KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
+from .thermal import not_finite64
 
 VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 F32_EXPONENT = 0x7F800000   # the exponent bits of an IEEE 754 single
@@ -184,7 +185,7 @@ class Flow:
                 w0 = w_cubic(0.0, h, self.dim)
                 acc = ti.Vector([self.f.props.mass[i] * w0,
                                  self.f.props.mass[i] / self.f.state.rho[i] * w0])
-                self.grid.for_each_neighbour(i, self.f.state.x[i], self.max_support,
+                self.grid.for_each_neighbour(i, self.max_support,
                                              self._density_task, acc)
                 if ti.static(self.sw.density_mode == 1):
                     self.f.work.rho_sum[i] = acc[0]                      # eq. (18)
@@ -232,7 +233,6 @@ class Flow:
         for i in range(n):
             kind_i = self.f.props.kind[i]
             m = self.f.props.material[i]
-            xi = self.f.state.x[i]
             zero = ti.Vector.zero(ti.f32, self.dim)
             acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0,
                                   v=self.f.state.v[i], rho=self.f.state.rho[i],
@@ -243,9 +243,9 @@ class Flow:
             scan = kind_i == FLUID
             if ti.static(not self.sw.extrapolated_walls):
                 if not scan:
-                    scan = self.grid.moving_near(xi) > 0
+                    scan = self.grid.moving_near(i) > 0
             if scan:
-                self.grid.for_each_neighbour(i, xi, self.max_support, self._rates_task, acc)
+                self.grid.for_each_neighbour(i, self.max_support, self._rates_task, acc)
             a = ti.Vector.zero(ti.f32, self.dim)
             a_diss = ti.Vector.zero(ti.f32, self.dim)
             if kind_i == FLUID:
@@ -276,12 +276,12 @@ class Flow:
 
     @ti.func
     def non_finite(self, x, v, rho):
-        """1 when a coordinate, a velocity component or the density is NaN or infinite. Taichi
-        compiles with fast-math, which folds `x != x` away, so the test reads the bit pattern:
-        an f32 whose exponent bits are all set is NaN or infinite."""
+        """1 when a coordinate (f64), a velocity component or the density (f32) is NaN or
+        infinite. Taichi compiles with fast-math, which folds `x != x` away, so the test reads
+        the bit pattern: a float whose exponent bits are all set is NaN or infinite."""
         bad = 0
         for d in ti.static(range(self.dim)):
-            if not_finite32(x[d]) or not_finite32(v[d]):
+            if not_finite64(x[d]) or not_finite32(v[d]):
                 bad = 1
         if not_finite32(rho):
             bad = 1
@@ -327,7 +327,9 @@ class Flow:
                 a_diss_base = self.f.state.a_diss_prev[i] if not euler else a_diss
                 v_base = self.f.state.v_prev[i] if not euler else v
                 v_new = v_base + base_dt * (self.f.work.a[i] + a_diss_base)
-                x = self.f.state.x[i] + dtf * v + 0.5 * dtf * dtf * (self.f.work.a[i] + a_diss)
+                # the step's displacement in f32, added to the f64 position (fields.py)
+                dx = dtf * v + 0.5 * dtf * dtf * (self.f.work.a[i] + a_diss)
+                x = self.f.state.x[i] + ti.cast(dx, ti.f64)
                 self.f.state.v_prev[i] = v
                 self.f.state.v[i] = v_new
                 self.f.state.a_diss_prev[i] = a_diss
@@ -364,6 +366,6 @@ class Flow:
         """Neighbours inside the support of each particle (memory order)."""
         for i in range(n):
             acc = ti.Vector([0])
-            self.grid.for_each_neighbour(i, self.f.state.x[i], self.max_support,
+            self.grid.for_each_neighbour(i, self.max_support,
                                          self._count_task, acc)
             out[i] = acc[0]

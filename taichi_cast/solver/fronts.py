@@ -71,7 +71,7 @@ class Fronts:
                 acc = self.surf_acc_t(s=self.f.props.mass[i] / self.f.state.rho[i]
                                       * w_cubic(0.0, self.h0, self.dim),
                                       g=ti.Vector.zero(ti.f32, self.dim))
-                self.grid.for_each_neighbour(i, self.f.state.x[i], self.max_support,
+                self.grid.for_each_neighbour(i, self.max_support,
                                              self._surface_task, acc)
                 self.f.work.shepard[i] = acc.s
                 nrm = ti.Vector.zero(ti.f32, self.dim)
@@ -83,7 +83,7 @@ class Fronts:
             if self.f.props.kind[i] == FLUID and self.f.work.shepard[i] < SURFACE_SHEPARD:
                 acc = self.front_acc_t(n=self.f.work.normal[i], v=self.f.state.v[i], met=0,
                                        T_other=1e30)
-                self.grid.for_each_neighbour(i, self.f.state.x[i], self.max_support,
+                self.grid.for_each_neighbour(i, self.max_support,
                                              self._front_task, acc)
                 if acc.met:
                     ti.atomic_add(self.f.tally.front_meetings[None], 1)

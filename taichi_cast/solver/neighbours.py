@@ -17,6 +17,14 @@ On the CPU the scatter runs serially in particle order, which makes the order in
 therefore every floating-point sum over neighbours, identical run after run (determinism). On GPUs it
 uses atomics, which is fast but orders particles inside a cell arbitrarily.
 
+The pair loops run on the grid's own copy of the positions, `local`: f32, relative to the grid's
+lower corner, refreshed from the simulation's positions (f64 in the solver, fields.py) by every
+build and every reorder. Taken against the grid's corner, a pair distance x_i - x_j is exact to
+the f32 spacing of the grid's extent (not of the distance from the origin, which at a die-casting
+step would be too coarse), and the copy is a compact array read in cell order, so the pair loops
+stay f32 and touch 12 bytes per candidate instead of a particle's whole state. Between a build and
+the next, the pair loops see the positions of that build.
+
 A particle outside the grid is never clamped silently: it is counted in `escaped` (and binned into
 the nearest cell only so memory stays valid) and the simulation stops with a diagnosis.
 """
@@ -33,12 +41,13 @@ SCAN_BLOCK = 1024
 class NeighbourGrid:
     def __init__(self, dim: int, positions, fixed, lower, upper, cell_size: float,
                  capacity: int, deterministic: bool, retired_from: int = 0):
-        """positions: vector field of particle positions; fixed: i32 field, 0 for particles that
-        move (fluid), nonzero for fixed ones (walls). Cells count their moving particles so a
-        fixed particle with no moving particle near can skip its scan. With retired_from > 0, a
-        particle whose `fixed` code is at least that value has left the simulation (through an
-        outlet): it goes into one extra bin after every real cell, so the sorted order puts it
-        last and no neighbour scan ever meets it."""
+        """positions: vector field of particle positions (any float type; the grid keeps its own
+        f32 copy relative to `lower`, see the module docstring); fixed: i32 field, 0 for
+        particles that move (fluid), nonzero for fixed ones (walls). Cells count their moving
+        particles so a fixed particle with no moving particle near can skip its scan. With
+        retired_from > 0, a particle whose `fixed` code is at least that value has left the
+        simulation (through an outlet): it goes into one extra bin after every real cell, so the
+        sorted order puts it last and no neighbour scan ever meets it."""
         self.x = positions
         self.fixed = fixed
         self.dim = dim
@@ -54,7 +63,7 @@ class NeighbourGrid:
         self.deterministic = deterministic
         self.num_blocks = (self.num_bins + SCAN_BLOCK - 1) // SCAN_BLOCK
 
-        self.grid_lower = ti.Vector(list(self.lower), dt=ti.f32)
+        self.grid_lower = ti.Vector(list(self.lower), dt=ti.f64)
         self.grid_shape = ti.Vector(list(self.shape), dt=ti.i32)
         self.cell_count = ti.field(ti.i32, shape=self.num_bins)
         self.cell_moving = ti.field(ti.i32, shape=self.num_bins)
@@ -62,20 +71,30 @@ class NeighbourGrid:
         self.block_sum = ti.field(ti.i32, shape=self.num_blocks)
         self.particle_cell = ti.field(ti.i32, shape=capacity)
         self.sorted_index = ti.field(ti.i32, shape=capacity)  # sorted slot -> particle index
+        self.local = ti.Vector.field(dim, ti.f32, shape=capacity)  # positions - lower, f32
         self.escaped = ti.field(ti.i32, shape=())
         self.escaped_example = ti.field(ti.i32, shape=())
 
     @staticmethod
-    def memory_bytes(num_cells: int, capacity: int) -> int:
-        return 4 * (3 * num_cells + 2 * capacity)
+    def memory_bytes(num_cells: int, capacity: int, dim: int = 3) -> int:
+        return 4 * (3 * num_cells + (2 + dim) * capacity)
 
     # ---------------------------------------------------------------- binning
     @ti.func
-    def cell_coord(self, x):
+    def cell_coord(self, xl):
+        """The cell of a position in the grid's frame (relative to its lower corner)."""
         c = ti.Vector.zero(ti.i32, self.dim)
         for d in ti.static(range(self.dim)):
-            c[d] = ti.cast(ti.floor((x[d] - self.grid_lower[d]) / self.cell_size), ti.i32)
+            c[d] = ti.cast(ti.floor(xl[d] / self.cell_size), ti.i32)
         return c
+
+    @ti.func
+    def refresh(self, i):
+        """Particle i's position into the grid's frame: the difference in the positions' own
+        precision, then f32."""
+        xl = ti.cast(self.x[i] - ti.cast(self.grid_lower, self.x.dtype), ti.f32)
+        self.local[i] = xl
+        return xl
 
     @ti.func
     def linear(self, c):
@@ -98,8 +117,9 @@ class NeighbourGrid:
             retired = False
             if ti.static(self.retired_from > 0):
                 retired = self.fixed[i] >= self.retired_from
+            xl = self.refresh(i)
             if not retired:
-                c = self.cell_coord(self.x[i])
+                c = self.cell_coord(xl)
                 outside = 0
                 for d in ti.static(range(self.dim)):
                     # `not (a >= b)` also catches NaN coordinates
@@ -166,15 +186,17 @@ class NeighbourGrid:
 
     @ti.kernel
     def reset_identity(self, n: ti.i32):
-        """After particle data were reordered into sorted order, slot k holds particle k."""
+        """After particle data were reordered into sorted order, slot k holds particle k (and
+        the grid's copy of the positions follows them)."""
         for k in range(n):
             self.sorted_index[k] = k
+            self.refresh(k)
 
     # ------------------------------------------------------------- neighbours
     @ti.func
-    def moving_near(self, xi):
-        """Number of moving particles in the 3^d cells around xi."""
-        c = self.cell_coord(xi)
+    def moving_near(self, i):
+        """Number of moving particles in the 3^d cells around particle i."""
+        c = self.cell_coord(self.local[i])
         total = 0
         for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
             cc = c + off
@@ -190,18 +212,20 @@ class NeighbourGrid:
     def _scan_range(self, i, xi, radius2, k0, k1, task: ti.template(), acc: ti.template()):
         for k in range(k0, k1):
             j = self.sorted_index[k]
-            xij = xi - self.x[j]
+            xij = xi - self.local[j]
             r2 = xij.dot(xij)
             if r2 < radius2 and j != i:
                 task(i, j, xij, r2, acc)
 
     @ti.func
-    def for_each_neighbour(self, i, xi, radius, task: ti.template(), acc: ti.template()):
-        """Call task(i, j, x_ij, r_ij^2, acc) for every particle j != i closer than radius to xi.
+    def for_each_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
+        """Call task(i, j, x_ij, r_ij^2, acc) for every particle j != i closer than radius to
+        particle i, at the positions of the last build (x_ij and r_ij^2 in f32).
 
         radius must not exceed the cell size. `task` is a @ti.func; `acc` (a local vector) is
         passed by reference and accumulates whatever the task sums.
         """
+        xi = self.local[i]
         c = self.cell_coord(xi)
         radius2 = radius * radius
         x_lo = ti.max(c[0] - 1, 0)

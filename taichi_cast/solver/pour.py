@@ -53,7 +53,8 @@ class Inflow:
         inl = layout.inlet
         d = self.dim
         self.inlet_material_index = int(layout.inlet_material) if inl is not None else 0
-        self.inlet_centre = ti.Vector(list(inl.centre) if inl else [0.0] * d, dt=ti.f32)
+        # the centre in f64, as positions are (fields.py)
+        self.inlet_centre = ti.Vector(list(inl.centre) if inl else [0.0] * d, dt=ti.f64)
         self.inlet_normal = ti.Vector(list(inl.normal) if inl else [0.0] * d, dt=ti.f32)
 
     @ti.kernel
@@ -62,7 +63,8 @@ class Inflow:
         m = self.inlet_material_index
         for q in range(self.f.inlet_offsets.shape[0]):
             i = first + q
-            x = self.inlet_centre + self.f.inlet_offsets[q] + depth * self.inlet_normal
+            x = self.inlet_centre + ti.cast(self.f.inlet_offsets[q] + depth * self.inlet_normal,
+                                            ti.f64)
             v = self.f.inlet_speed[None] * self.inlet_normal
             self.f.props.kind[i] = INLET
             self.f.state.x[i] = x
@@ -81,7 +83,7 @@ class Inflow:
     def move_buffer(self, i, dtf):
         """The buffer moves at the prescribed speed; past the inlet plane it is liquid."""
         v_in = self.f.inlet_speed[None] * self.inlet_normal
-        x = self.f.state.x[i] + dtf * v_in
+        x = self.f.state.x[i] + ti.cast(dtf * v_in, ti.f64)
         self.f.state.x[i] = x
         self.f.state.v[i] = v_in
         self.f.state.v_prev[i] = v_in

@@ -200,7 +200,7 @@ class Thermal:
                 wall_i = 1 if kind == WALL else 0
                 acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
                                       T=self.f.state.T[i], k=self.f.work.k[i], wall=wall_i)
-                self.grid.for_each_neighbour(i, self.f.state.x[i], self.max_support,
+                self.grid.for_each_neighbour(i, self.max_support,
                                              self._heat_task, acc)
                 rho_th = self.f.state.rho[i]
                 if wall_i == 1:
