@@ -42,7 +42,7 @@ class Fill:
         self.inlet_speed_nominal = float(layout.inlet.speed) if layout.inlet is not None else 0.0
         rho_in = float(res.materials.rho0[layout.inlet_material]) if layout.inlet else 0.0
         self.p_backed_up = BACKED_UP * 0.5 * rho_in * self.inlet_speed_nominal ** 2
-        self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f32)
+        self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f64)
         self.state = FillState()
 
     def update(self, n: int, t: float, poured: bool) -> float:
