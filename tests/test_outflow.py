@@ -85,3 +85,39 @@ def test_a_closed_box_never_spills():
     assert sim.outflow_summary()["spilled"]["particles"] == 0
     snap = sim.snapshot()
     assert np.all(snap["x"][snap["kind"] == FLUID, 1] < 0.03 + 0.001)
+
+
+def test_over_the_rim_of_a_round_cup_is_a_spill(tmp_path):
+    """Melt higher than a round cup's mouth and beside it (here over a corner of the mouth's
+    bounding box, outside the circle) has gone over the rim: spilled. Melt over the mouth itself
+    is still in play. (The rule once used the mouth's bounding box, and melt thrown over the rim
+    at a corner landed outside the mould as a 'leak through the wall'.)"""
+    import trimesh
+
+    from taichi_cast.kinds import FLUID, SPILLED
+    r, height, dx = 10.0, 20.0, 0.002
+    cup = trimesh.creation.cylinder(radius=r, height=height, sections=64)
+    cup.apply_translation([0, 0, height / 2])
+    stl = tmp_path / "cup.stl"
+    cup.export(stl)
+    case = case_from_dict({
+        "schema": 1, "name": "cup", "dim": 3, "end_time": 0.01,
+        "mould": {"stl": str(stl), "units": "mm", "role": "cavity"},
+        "sph": {"spacing": dx},
+        "fluid": [{"material": "water", "lower": [-0.008, -0.008, 0.0],
+                   "upper": [0.008, 0.008, 0.01]}]})
+    sim = Simulation(case, mould_cache=False)
+    assert sim.spill.rim_level < 0.020 + dx
+    x = sim.fields.state.x.to_numpy()
+    kind = sim.fields.props.kind.to_numpy()
+    ids = sim.fields.props.id.to_numpy()
+    fluid = np.flatnonzero(kind == FLUID)
+    corner, centre = fluid[0], fluid[1]
+    top = 0.020 + 2 * dx
+    x[corner] = [0.0105, 0.0105, top]          # 14.8 mm from the axis: beside the mouth
+    x[centre] = [0.0005, 0.0005, top]          # over the mouth
+    sim.fields.state.x.from_numpy(x)
+    sim.step()
+    kind = sim.fields.props.kind.to_numpy()
+    where = {int(i): k for i, k in zip(sim.fields.props.id.to_numpy(), kind)}
+    assert where[int(ids[corner])] == SPILLED and where[int(ids[centre])] == FLUID

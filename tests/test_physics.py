@@ -159,7 +159,7 @@ def test_a_jet_onto_a_thin_floor_stays_out_of_the_wall():
     """A 2 m/s water jet 10 mm wide falls 60 mm onto a floor of 3 wall layers at the default
     sound speed (10 x the expected speed) for 0.5 s: no particle ever reaches the wall layers
     (below the box's face, half a spacing above the top layer). Before the wall repulsion reached
-    3 dx / 4, particles slipped between the floor's particles from t = 0.065 s and ten had gone
+    0.9 dx (from dx / 2), particles slipped between the floor's particles from t = 0.065 s and ten had gone
     through it by 0.38 s."""
     from taichi_cast.case import case_from_dict
     case = case_from_dict({

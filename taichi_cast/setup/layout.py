@@ -28,9 +28,12 @@ class SpillRule:
     wall_top: float = 1e30          # the walls' top along 'up' (plus half a spacing)
     top_face: float = 1e30          # the domain's top face along 'up'
     top_open: bool = False
-    rim_spill: bool = False         # an STL opening: melt above the mould beside it spilled
-    open_lo: tuple = ()             # the pouring opening widened by a spacing
-    open_hi: tuple = ()
+    rim_spill: bool = False         # an STL opening: melt above it and beside it spilled
+    rim_level: float = 1e30         # the opening's level along 'up' (plus half a spacing)
+    # the columns (along 'up') over the pouring opening, widened by one cell, on the mould
+    # lattice without its 'up' axis: melt beside them has gone over the rim
+    rim_columns: np.ndarray | None = None
+    rim_origin: tuple = ()          # the lattice origin on the other axes, m
 
 
 @dataclass
@@ -288,13 +291,19 @@ def spill_rule(case: Case, res: Resolved, x_w: np.ndarray, mould_sample) -> Spil
                           + 0.5 * res.dx)
     rule.top_open = (mould_sample is not None or dom.walls == "none"
                      or (dom.wall_faces is not None and face not in dom.wall_faces))
-    # an STL mould's pouring opening, widened by a spacing: melt above the mould's top and
-    # beside it has gone over the rim (it would run down the outside of the mould)
+    # an STL mould's pouring opening: melt higher than the opening (the cavity's top) and beside
+    # its columns (widened by one cell) has gone over the rim and would run down the outside of
+    # the mould. (Counting it only above the walls' top and outside the opening's bounding box
+    # missed melt thrown over the rim on a slant or at a corner of the box: gravity_plate at full
+    # resolution had it land outside its round cup below the rim walls' top and be taken for a
+    # leak through the wall.)
     if mould_sample is not None and mould_sample.opening.any() and rule.top_open:
+        from scipy import ndimage
         op = mould_sample.points(mould_sample.opening)
-        pad = 1.0 * res.dx
-        rule.open_lo = tuple(op.min(axis=0) - pad)
-        rule.open_hi = tuple(op.max(axis=0) + pad)
+        rule.rim_level = float(np.max(sign * op[:, axis])) + 0.5 * res.dx
+        columns = mould_sample.opening.any(axis=axis)
+        rule.rim_columns = ndimage.binary_dilation(columns, np.ones((3,) * columns.ndim, bool))
+        rule.rim_origin = tuple(np.delete(np.asarray(mould_sample.origin, float), axis))
         rule.rim_spill = True
     return rule
 

@@ -89,7 +89,7 @@ class Resolved:
     interface_htc: float = 0.0         # metal/mould h_c, W/m^2/K (0: perfect contact)
     interface_htc_source: str = ""     # given, or the default's source
     # the kernels' other constants
-    repulsion_r0: float = 0.0          # Monaghan (1994) wall repulsion range, 3 dx / 4
+    repulsion_r0: float = 0.0          # Monaghan (1994) wall repulsion range, 0.9 dx
     delta: float = 0.0                 # delta-SPH coefficient (sph.density_diffusion)
     delta_hc: float = 0.0              # delta h c of the density diffusion term
     touch_r2: float = 0.0              # (1.5 dx)^2: melt this close to solid touches it
@@ -152,7 +152,7 @@ def resolve(case: Case) -> Resolved:
                    max_expected_speed=v_expected, wall_layers=layers, gravity=g, xi=xi,
                    eta2=0.01 * h0 * h0, repulsion_D=(c / 10.0) ** 2,
                    thermal_active=thermal_active, warnings=warnings,
-                   repulsion_r0=0.75 * dx, delta=delta, delta_hc=delta * h0 * c,
+                   repulsion_r0=0.9 * dx, delta=delta, delta_hc=delta * h0 * c,
                    touch_r2=float((TOUCH_RADIUS * dx) ** 2), particle_volume=float(dx ** dim),
                    sps_coefficient=(float((case.sph.smagorinsky_constant * dx) ** 2)
                                     if case.sph.turbulence == "sps" else 0.0))

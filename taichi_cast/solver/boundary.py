@@ -12,7 +12,7 @@ and push the liquid with their pressure in eq. (17). Two ways to give them that 
   eq. (21). A dry wall starts at rho_0 and adds the passing liquid's density on top, so thin
   films ride about 2 dx above it; kept for comparison.
 On top, the Lennard-Jones repulsion of Monaghan (1994) acts between a fluid and a wall particle
-closer than 3 dx / 4 (flow.wall_repulsion), so no fluid particle crosses a wall. Frozen melt does
+closer than 0.9 dx (flow.wall_repulsion), so no fluid particle crosses a wall. Frozen melt does
 not repel this way: it freezes where liquid may already be closer than r0, and a sudden
 repulsion would kick that liquid; its pressure alone holds the liquid.
 """

@@ -2,7 +2,7 @@
 
 A melt particle inside an outlet's box leaves through it. Where the top is open (an STL mould's
 opening, a box without a top wall), melt leaving the domain through the top face, or anywhere
-above the top of the walls beside the pouring opening (over the rim), has spilled: counted, not
+higher than an STL mould's pouring opening and beside it (over the rim), has spilled: counted, not
 an error. Leaving anywhere else means it went through a wall: counted as escaped, which the
 watchdog turns into an error. A particle that left keeps its last position and velocity (the
 snapshots show where it left) but the neighbour grid bins it apart.
@@ -25,11 +25,19 @@ class Exits:
         self.spill_axis = spill.axis
         self.spill_sign = spill.sign
         self.wall_top = spill.wall_top
+        self.rim_level = spill.rim_level
         self.top_face = spill.top_face
-        zero = [0.0] * self.dim
+        self.dx = float(res.dx)
+        # the columns over the pouring opening (setup/layout.spill_rule), as i32: a byte field
+        # would shift the alignment of what follows it on Vulkan (fields.py)
+        cols = spill.rim_columns if spill.rim_spill else np.zeros((1,) * (self.dim - 1), bool)
+        self.rim_columns = ti.field(ti.i32, shape=cols.shape)
+        self.rim_columns.from_numpy(cols.astype(np.int32))
+        self.rim_shape = ti.Vector(list(cols.shape), dt=ti.i32)
+        self.rim_origin = ti.Vector(list(spill.rim_origin) if spill.rim_spill
+                                    else [0.0] * (self.dim - 1), dt=ti.f64)
+        self.other_axes = [d for d in range(self.dim) if d != max(spill.axis, 0)]
         # the bounds positions meet, in f64 as positions are (fields.py)
-        self.open_lo = ti.Vector(list(spill.open_lo) if spill.rim_spill else zero, dt=ti.f64)
-        self.open_hi = ti.Vector(list(spill.open_hi) if spill.rim_spill else zero, dt=ti.f64)
         self.dom_lo = ti.Vector(list(np.asarray(case.domain.lower) - 0.5 * res.dx), dt=ti.f64)
         self.dom_hi = ti.Vector(list(np.asarray(case.domain.upper) + 0.5 * res.dx), dt=ti.f64)
 
@@ -66,13 +74,17 @@ class Exits:
             if x[d] < self.dom_lo[d] or x[d] > self.dom_hi[d]:
                 out = 1
         if ti.static(self.sw.rim_spill):
-            # over the rim: above the mould's top, outside the pouring opening
-            if gone == 0 and self.spill_sign * x[self.spill_axis] > self.wall_top:
+            # over the rim: higher than the pouring opening, and beside it
+            if gone == 0 and self.spill_sign * x[self.spill_axis] > self.rim_level:
+                c = ti.Vector.zero(ti.i32, self.dim - 1)
                 beside = 0
-                for d in ti.static(range(self.dim)):
-                    if d != self.spill_axis:
-                        if x[d] < self.open_lo[d] or x[d] > self.open_hi[d]:
-                            beside = 1
+                for a in ti.static(range(self.dim - 1)):
+                    c[a] = ti.cast(ti.floor((x[self.other_axes[a]] - self.rim_origin[a])
+                                            / self.dx), ti.i32)
+                    if c[a] < 0 or c[a] >= self.rim_shape[a]:
+                        beside = 1
+                if beside == 0:
+                    beside = 1 - self.rim_columns[c]
                 if beside:
                     self.retire(i, self.n_outlets, v_new)
                     gone = 1

@@ -162,10 +162,11 @@ class Flow:
     @ti.func
     def wall_repulsion(self, r, r2, xij):
         """Monaghan (1994, J. Comput. Phys. 110:399, sect. 4) Lennard-Jones wall force,
-        p1 = 12, p2 = 4: D [(r0/r)^12 - (r0/r)^4] r_vec / r^2 for r < r0, D = (c/10)^2, r0 = 3 dx / 4:
-        a particle squeezing midway between two wall particles of the lattice is dx / 2 from
-        each, where r0 = dx / 2 gave no force at all (a 2 m/s jet then went through a 3-layer
-        floor at the default sound speed); liquid at rest, about dx from the wall, feels none."""
+        p1 = 12, p2 = 4: D [(r0/r)^12 - (r0/r)^4] r_vec / r^2 for r < r0, D = (c/10)^2,
+        r0 = 0.9 dx: a particle squeezing between the wall particles of the lattice passes dx / 2
+        from two of them in 2D (midway) and 0.71 dx from four in 3D (a face centre), where
+        r0 = dx / 2 gave no force at all (a 2 m/s jet then went through a 3-layer floor at the
+        default sound speed); liquid at rest, about dx from the wall, feels none."""
         s = self.r0 / r
         s2 = s * s
         s4 = s2 * s2
