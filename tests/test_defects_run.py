@@ -88,10 +88,18 @@ def test_fronts_meeting_below_liquidus_plus_margin_are_a_cold_shut(superheat, co
 @pytest.mark.parametrize("vented", [False, True])
 def test_air_in_a_closed_channel_end_is_trapped_and_a_vent_lets_it_out(tmp_path, vented):
     """The hot fluidity pour into the steel die: the air in the channel ahead of the melt has no
-    way out (a die does not breathe) unless a vent at the channel's end lets it out."""
+    way out (a die does not breathe) unless a vent at the channel's end lets it out.
+
+    The melt is given Monaghan's alpha = 0.02 here: the detector needs a front that fills the
+    2 mm channel (4 particles) as a plug, as surface tension makes a real one do (Weber number
+    about 5). Without surface tension in the model, at the melt's own viscosity the front runs
+    along the channel's floor and rolls over a pocket of air mid-channel, which the detector
+    rightly flags as trapped with or without the vent."""
     stl = tmp_path / "fluidity.stl"
     fluidity_mould(stl)
     case = fluidity_case(stl, A356.liquidus + 200.0, end_time=0.04)
+    case = case.model_copy(update={"sph": case.sph.model_copy(
+        update={"artificial_viscosity": 0.02})})
     if vented:
         from taichi_cast.case import Outlet
         case = case.model_copy(update={"outlet": [
