@@ -180,7 +180,8 @@ def test_liquid_leaving_an_open_domain_is_diagnosed():
     assert np.allclose(snap["x"][pid], where, rtol=1e-3, atol=1e-6)
     lo, hi = np.asarray(case.domain.lower), np.asarray(case.domain.upper)
     assert np.any((snap["x"][pid] < lo) | (snap["x"][pid] > hi))
-    assert speed == pytest.approx(float(np.linalg.norm(snap["v"][pid])), rel=1e-3)
+    # printed to 3 significant digits: within half a unit of the third
+    assert speed == pytest.approx(float(np.linalg.norm(snap["v"][pid])), rel=5e-3)
 
 
 def test_an_outlet_no_melt_can_reach_is_refused(tmp_path):
