@@ -180,3 +180,13 @@ def test_one_version_string_from_the_package_metadata():
             "print(taichi_cast.__version__)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "0+unknown", r.stderr
+
+
+def test_the_progress_bar_does_not_flood_a_log(tmp_path):
+    """Progress written to a file or a pipe (not a terminal): a redraw at most every 10 s, so a
+    run of a few seconds leaves a handful, not one per check (it once left thousands)."""
+    r = _cli("run", str(MOULDS / "dambreak_2d.toml"), "--quick", "--no-render", "--out",
+             str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    draws = r.stderr.count("s(sim)") + r.stderr.count(" s [")
+    assert 1 <= draws <= 6, r.stderr[-2000:]

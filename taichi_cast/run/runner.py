@@ -338,8 +338,9 @@ class RunRecorder:
 
     def progress(self, t: float):
         if self._bar is not None:
-            self._bar.n = min(t, self.end)
-            self._bar.refresh()
+            # update, not refresh: refresh redraws every call, ignoring mininterval, and a log
+            # file got a line per 25 steps (issue 16)
+            self._bar.update(min(t, self.end) - self._bar.n)
 
     def write_checkpoint(self, k: int):
         from . import checkpoint as ckpt
