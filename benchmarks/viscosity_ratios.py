@@ -66,10 +66,9 @@ def main():
         for path in paths:
             case = load_case(path)
             if case.thermal.enabled and case.thermal.heat_only == "from_start":
-                res = resolve(prepare(case)[0])
-                mt = res.materials
-                ratio = float(mt.rho0[0] * 0.02 * res.h0 * res.sound_speed / (2 * res.xi)
-                              / mt.mu[0])
+                # the equivalent viscosity the old alpha gives, as resolve computes it
+                mt = resolve(prepare(load_case(path, OLD))[0]).materials
+                ratio = float(mt.mu_art[0] / mt.mu[0])
                 rows[path.stem] = {"old": {"mean": ratio, "p95": ratio, "max": ratio},
                                    "now": None, "status": "no flow stage (heat only from the start)"}
                 print(f"{path.stem:20s} {fmt(rows[path.stem]['old'])}   {fmt(None):>26s}"

@@ -68,8 +68,6 @@ def pour_ended_by(*, fill_time: float | None, fill_reason: str | None, plan,
     if pool_exhausted_at is not None:
         return "pool exhausted"
     if pour_stopped_at is not None:
-        if heat_only_reason is not None and plan.stop == "filled":
-            return f"flow stopped ({heat_only_reason})"
         return {"time": "inlet stop_time", "mass": "inlet stop_mass"}.get(
             plan.stop, f"flow stopped ({heat_only_reason})")
     return "end_time"

@@ -153,9 +153,9 @@ def build_layout(case: Case, res: Resolved, mould_sample=None) -> ParticleLayout
 def under_the_stream(plan: InletPlan, cells: np.ndarray, lo, dx) -> np.ndarray:
     """Which of the cavity lattice's cells (index rows) lie in the inlet's stream: downstream of
     its plane and, across it, within 5/4 dx (each axis) of one of its lattice points (the
-    stream's own columns and the ring around them, where it splashes as it lands). The opening's cells there are
-    the stream's, not a pouring cup's: melt standing in them does not make a cup full, and an
-    opening the stream covers entirely has no cup (fill.py)."""
+    stream's own columns and the ring around them, where it splashes as it lands). The
+    opening's cells there are the stream's, not a pouring cup's: melt standing in them does not
+    make a cup full, and an opening the stream covers entirely has no cup (fill.py)."""
     from scipy.spatial import cKDTree
     if not len(cells):
         return np.zeros(0, dtype=bool)
