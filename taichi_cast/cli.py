@@ -1,4 +1,4 @@
-"""`taichi-cast` command line: run, sweep, view, render, mould, bench.
+"""`taichi-cast` command line: run, sweep, view, render, mould, case, bench.
 
 Every error a user can fix is printed as one paragraph and exits with code 2, never a traceback.
 """
@@ -124,6 +124,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="2D: the cutting plane as AXIS=OFFSET, e.g. y=0.0 (m)")
     m.add_argument("--repair", action="store_true", help="fill holes with trimesh")
     m.add_argument("--preview", default=None, metavar="PNG", help="write a picture of the sample")
+
+    c = sub.add_parser("case", help="write a ready case file for a part's STL: spacing, gating "
+                                     "(generated where the part has none), pour and mould",
+                       parents=[as_json])
+    c.add_argument("stl", help="the part (the casting) as an STL file; it is never changed")
+    c.add_argument("--out", required=True, metavar="CASE.toml", help="case file to write")
+    c.add_argument("--units", choices=("m", "mm", "in"), default="mm",
+                   help="units of the STL (default mm, as CAD exports)")
+    c.add_argument("--process", choices=("gravity", "die"), default="gravity",
+                   help="gravity pour (basin + sprue) or pressure die casting (biscuit + gate)")
+    c.add_argument("--melt", default="a356", help="melt preset (a356, wcb_steel, grey_iron)")
+    c.add_argument("--pour-temperature", type=float, default=None, metavar="C",
+                   help="deg C (default: liquidus + 100 gravity, + 65 die)")
+    c.add_argument("--mould", choices=("silica_sand", "h13_steel"), default=None,
+                   help="mould material (default silica_sand for gravity, h13_steel for die)")
+    c.add_argument("--mould-temperature", type=float, default=None, metavar="C",
+                   help="deg C (default 25 sand, 300 gravity die, 200 pressure die)")
+    size_group = c.add_mutually_exclusive_group()
+    size_group.add_argument("--particles", type=_positive_int, default=None, metavar="N",
+                            help="particles in the part: sets the spacing (default 8,000)")
+    size_group.add_argument("--spacing", type=_positive_float, default=None, metavar="M",
+                            help="particle spacing dx, m")
+    c.add_argument("--gate", default=None, metavar="X,Y,Z",
+                   help="where the generated gating lands on the part (m; its column x, y)")
+    c.add_argument("--gating", choices=("auto", "generated", "part"), default="auto",
+                   help="auto: the part's own top opening if the stream fits it, else "
+                        "generated; generated: always add a basin and sprue (biscuit and gate); "
+                        "part: pour into the part's top opening")
+    c.add_argument("--fill-time", type=_positive_float, default=None, metavar="S",
+                   help="seconds to fill (default: t = 1.8 sqrt(mass) gravity, NADCA for die)")
 
     v = sub.add_parser("render", help="render the saved frames of a run to MP4 and PNGs",
                        parents=[arch, size])
@@ -302,6 +332,63 @@ def cmd_mould(args) -> int:
     return 0
 
 
+def cmd_case(args) -> int:
+    from .setup.part_case import PartOptions, make_case
+
+    gate = None
+    if args.gate:
+        try:
+            gate = tuple(float(v) for v in args.gate.split(","))
+            assert len(gate) == 3
+        except (ValueError, AssertionError):
+            raise TaichiCastError(f"--gate '{args.gate}' is not X,Y,Z in metres") from None
+    opts = PartOptions(stl=args.stl, out=args.out, units=args.units, process=args.process,
+                       melt=args.melt, pour_temperature=args.pour_temperature, mould=args.mould,
+                       mould_temperature=args.mould_temperature, particles=args.particles,
+                       spacing=args.spacing, gate=gate, fill_time=args.fill_time,
+                       gating=args.gating)
+    made = make_case(opts, log=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    f = made.facts
+    if args.json:
+        print(json.dumps(f))
+        return 0
+    print(f"{f['case']}: {Path(f['part_stl']).name}, {f['mass_kg']:.3g} kg of "
+          f"{args.melt} ({f['poured_mass_kg']:.3g} kg with its gating)")
+    print(f"  spacing       {f['spacing_m'] * 1e3:.3g} mm ({f['spacing_rule']}): "
+          f"{f['cavity_particles']:,} cavity + {f['mould_particles']:,} mould particles")
+    g = f["gating_detail"]
+    if f["gating"] == "generated":
+        if "sprue_diameter_m" in g:
+            print(f"  gating        generated: basin {g['basin_diameter_m'] * 1e3:.3g} mm wide, "
+                  f"sprue {g['sprue_diameter_m'] * 1e3:.3g} mm x {g['sprue_height_m'] * 1e3:.3g} "
+                  f"mm (the flow needs {g['sprue_diameter_for_the_flow_m'] * 1e3:.3g} mm), "
+                  f"landing at ({g['landing_xy_m'][0]:.4g}, {g['landing_xy_m'][1]:.4g}) m; "
+                  f"fused into {f['stl']}")
+        else:
+            print(f"  gating        generated: biscuit {g['plunger_diameter_m'] * 1e3:.3g} mm, "
+                  f"gate {g['gate_diameter_m'] * 1e3:.3g} mm ({g['gate_speed']:.3g} m/s); "
+                  f"fused into {f['stl']}")
+    else:
+        print(f"  gating        the part's own top opening ({g['opening_width_m'] * 1e3:.3g} mm "
+              f"wide)")
+    print(f"  pour          {f['pour_temperature_c']:g} C, fill in {f['expected_fill_time_s']:.3g} s "
+          f"({f['fill_time_rule']})" + (f", {f['mass_flow_rate_kg_s']:.3g} kg/s"
+                                          if f["mass_flow_rate_kg_s"] else ""))
+    if args.process == "gravity":
+        print(f"  ingate speed  {f['ingate_speed_m_s']:.2g} m/s "
+              + ("into the part's opening " if f["gating"] != "generated" else "")
+              + "(Campbell's critical speed 0.5 m/s)")
+    print(f"  mould         {f['mould']} at {f['mould_temperature_c']:g} C, "
+          f"{f['mould_thickness_m'] * 1e3:.3g} mm thick ({f['mould_layers']} layers; freezing "
+          f"in about {f['freezing_time_estimate_s']:.3g} s: {f['freezing_rule']})")
+    print(f"  estimate      {f['fill_steps']:,} steps for the fill, about "
+          f"{f['fill_wall_s_estimate'] / 60:.0f} min here")
+    for w in f["warnings"]:
+        print(f"  warning: {w}")
+    print(f"  run it:       taichi-cast run {f['case']}")
+    return 0
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -407,7 +494,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     args = build_parser().parse_args(argv)
     try:
-        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould,
+        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould, "case": cmd_case,
                 "render": cmd_render, "sweep": cmd_sweep, "view": cmd_view}[args.command](args)
     except RunInterrupted as err:
         print(f"taichi-cast: {err}", file=sys.stderr)

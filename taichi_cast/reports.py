@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .analysis import defect_watch, health, numerics, summaries
-from .kinds import FLUID, MELT_KINDS
+from .kinds import FLUID, INLET, MELT_KINDS
 from .setup.resolve import inlet_area
 
 DEFECT_MIN_CELLS = 3    # a defect region spans at least 3^d lattice cells: smaller pockets are
@@ -214,7 +214,7 @@ class Reports:
         return summaries.fill_summary(
             fill_fraction=fs.fraction, fill_time=fs.time, fill_reason=fs.reason,
             cavity=self.cavity_mask, dx=self.res.dx, dim=self.dim, history=fs.history,
-            plan=plan, emitted=self.emitted,
+            plan=plan, emitted=self.emitted, behind_inlet=self.behind_inlet(),
             pour_stopped_at=ps.stopped_at if ps else None,
             pool_exhausted_at=ps.pool_exhausted_at if ps else None,
             nominal_gate_area=inlet_area(self.case) if shot else None,
@@ -222,6 +222,12 @@ class Reports:
             shot_history=ps.shot_history if ps else [],
             heat_only_reason=self.stage_state.heat_only_reason,
             cup=self.fill.opening_cells > 0)
+
+    def behind_inlet(self) -> int:
+        """Particles emitted into the inlet's buffer that have not crossed its plane yet."""
+        if self.inlet is None:
+            return 0
+        return int((self.props.kind.to_numpy()[:self.n_active] == INLET).sum())
 
     def fill_map(self) -> dict:
         """The cavity lattice and when each cell first held melt (-1: never), for fill-time maps."""

@@ -129,10 +129,22 @@ def test_fill_until_filled_and_arrival_map():
 
 
 def test_inlet_bad_positions():
+    # set in the lid and pointing out of the tank: its buffer overlaps the wall, and no cavity
+    # lies ahead of it
     with pytest.raises(CaseError, match="overlaps the walls"):
-        Simulation(pour_tank(centre=[0.05, 0.119], normal=[0.0, -1.0], radius=0.01,
+        Simulation(pour_tank(centre=[0.05, 0.125], normal=[0.0, 1.0], radius=0.01,
                              velocity=0.5, stop_time=0.1, material="water",
                              temperature=20.0, shape="disc"))
+    # the same place pointing into the tank is an inlet through the lid: it cuts its hole
+    # (issue 16; refused as an overlap before)
+    layout_walls = []
+    for centre in ([0.05, 0.10], [0.05, 0.119]):
+        sim = Simulation(pour_tank(centre=centre, normal=[0.0, -1.0], radius=0.01,
+                                   velocity=0.5, stop_time=0.1, material="water",
+                                   temperature=20.0, shape="disc"))
+        layout_walls.append(sim.n_wall)
+    # its 10 columns (2 cm at 2 mm) through the lid's 3 layers, and nothing else
+    assert layout_walls[0] - layout_walls[1] == 10 * 3
     with pytest.raises(CaseError, match="exactly one of inlet.velocity"):
         pour_tank(velocity=0.5, head=0.1, stop_time=0.1)
     with pytest.raises(CaseError, match="greater than 0"):

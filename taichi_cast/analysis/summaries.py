@@ -75,13 +75,14 @@ def pour_ended_by(*, fill_time: float | None, fill_reason: str | None, plan,
 
 def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: str | None,
                  cavity: np.ndarray, dx: float, dim: int, history: list, plan=None,
-                 emitted: int = 0, pour_stopped_at: float | None = None,
+                 emitted: int = 0, behind_inlet: int = 0, pour_stopped_at: float | None = None,
                  pool_exhausted_at: float | None = None, nominal_gate_area: float | None = None,
                  plunger_travel: float = 0.0, shot_history: list | None = None,
                  heat_only_reason: str | None = None, cup: bool = False) -> dict:
     """Pour and fill numbers for run.json. plan: the inlet plan (None without a pour);
     nominal_gate_area, plunger_travel, shot_history: for a die-casting shot; cup: the opening
-    is wider than the inlet's stream (the cup-full rule applies)."""
+    is wider than the inlet's stream (the cup-full rule applies); behind_inlet: emitted
+    particles still in the buffer, behind the inlet plane (poured, not yet entered)."""
     out = {"fill_fraction": fill_fraction, "fill_time_s": fill_time,
            "filled": fill_time is not None, "filled_by": fill_reason,
            "ended_by": pour_ended_by(fill_time=fill_time, fill_reason=fill_reason, plan=plan,
@@ -95,6 +96,8 @@ def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: 
         out.update({
             "particles_emitted": emitted, "pool": plan.pool,
             "mass_poured_kg": emitted * plan.particle_mass,
+            # what has crossed the inlet plane: the poured mass less the buffer behind it
+            "mass_entered_kg": (emitted - behind_inlet) * plan.particle_mass,
             "inlet_points": plan.points, "inlet_speed_m_s": plan.speed,
             "inlet_area": plan.gate_area,
             "mass_flow_rate_kg_s": plan.mass_flow_rate,

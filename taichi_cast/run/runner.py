@@ -168,6 +168,9 @@ class _Stop(Exception):
         self.frame = frame
 
 
+# a cup full within this much of the fill threshold is a full mould with the air its melt sealed
+# in (reported as entrapment); further below, the pour could not get in (a choked sprue)
+FILL_TOLERANCE = 0.10
 HISTORY_COLUMNS = ["t_s", "fill_fraction", "melt_T_mean_C", "melt_T_min_C", "solid_fraction_mean"]
 
 
@@ -393,9 +396,13 @@ class RunRecorder:
                 m["status"] = ("completed (cavity full)" if case.process.until == "filled"
                                else "completed (all melt solid)")
             fill = m["fill"]
+            short = (not fill["filled"] or
+                     fill["fill_fraction"] < case.process.fill_threshold - FILL_TOLERANCE)
             if m["status"].startswith("completed") and fill.get("ended_by") is not None \
-                    and not fill["filled"]:
-                # a pour that ended short of the fill threshold is not plainly completed
+                    and short:
+                # a pour that ended short of the fill threshold is not plainly completed, also
+                # when it ended as "cup full" (a sprue that could not take the pour backs the
+                # melt up into the cup with the casting far from full)
                 pct = f"{100 * fill['fill_fraction']:.3g} %"
                 m["status"] = ("completed (all melt solid; fill incomplete: " + pct + ")"
                                if m["status"] == "completed (all melt solid)"

@@ -115,7 +115,14 @@ def build_layout(case: Case, res: Resolved, mould_sample=None) -> ParticleLayout
         inlet = plan_inlet(case, dx, inl_mat.density, lo, res.wall_layers,
                            int(cavity_mask.sum()) - n_fluid, g)
         inlet_material = mat_index[inl_mat]
-        check_inlet_position(inlet, cavity_mask, mould_sample, lo, dx, idx_w)
+        hole = inlet_hole(inlet, cavity_mask, lo, dx, idx_w, res.wall_layers)
+        if hole is not None:
+            # set in the mould wall and facing the cavity: like an outlet, it cuts its hole
+            keep = ~hole
+            x_w, idx_w, exposed_w = x_w[keep], idx_w[keep], exposed_w[keep]
+            n_wall = len(x_w)
+        check_inlet_position(inlet, cavity_mask, mould_sample, lo, dx, idx_w,
+                             through_wall=hole is not None)
         n_pool = inlet.pool
     if n_fluid == 0 and inlet is None:
         raise ResourceError("the fluid blocks hold no lattice points: enlarge them or reduce "
@@ -166,9 +173,67 @@ def under_the_stream(plan: InletPlan, cells: np.ndarray, lo, dx) -> np.ndarray:
     return np.isfinite(dist) & (along > -dx)
 
 
-def check_inlet_position(plan: InletPlan, cavity_mask, mould_sample, lo, dx, idx_w):
+def inlet_hole(plan: InletPlan, cavity_mask, lo, dx, idx_w, wall_layers: int):
+    """The wall particles an inlet set in the mould wall cuts away, or None where it is not set
+    in a wall. An inlet is in the wall when (nearly) every one of its points has wall in its
+    buffer or within a spacing ahead of its plane, and going on along the normal crosses only
+    wall (at most the wall's thickness and the buffer's depth) before it meets the cavity: a gate
+    through the die, a side or bottom inlet. Its buffer may then reach outside the mould. An
+    inlet above the mould with air between it and the wall pours onto the mould: None, and
+    check_inlet_position refuses it."""
+    if not len(idx_w):
+        return None
+    wall_at = {tuple(r): k for k, r in enumerate(idx_w)}
+    shape = np.asarray(cavity_mask.shape)
+    origin = np.asarray(lo, float)
+    cut, touching, through = set(), 0, 0
+    steps = int(2 * (2 * plan.layers + wall_layers + 3))
+    for p0 in plan.centre + plan.offsets:
+        hits, in_wall, reached = [], False, False
+        for k in range(steps):
+            s = -plan.layers * dx + (k + 0.5) * 0.5 * dx      # along the normal from the plane
+            c = np.floor((p0 + s * plan.normal - origin) / dx).astype(int)
+            if np.all(c >= 0) and np.all(c < shape) and cavity_mask[tuple(c)]:
+                reached = True
+                break
+            w = wall_at.get(tuple(c))
+            if w is not None:
+                in_wall |= s <= dx
+                hits.append(w)
+            elif hits and s > dx:
+                break                   # out of the wall into air again: not into the cavity
+        touching += in_wall
+        if in_wall and reached:
+            through += 1
+            cut.update(hits)
+    if touching < 0.9 * plan.points or through < 0.9 * plan.points:
+        return None
+    hole = np.zeros(len(idx_w), dtype=bool)
+    hole[list(cut)] = True
+    return hole
+
+
+def _opening_pieces(mould_sample, limit: int = 3) -> str:
+    """Where the cavity's opening is, piece by piece (it may be several separate bits)."""
+    from scipy import ndimage
+    labels, n = ndimage.label(mould_sample.opening)
+    pieces = []
+    for k in range(1, n + 1):
+        pts = mould_sample.points(labels == k)
+        pieces.append((len(pts), pts.min(axis=0), pts.max(axis=0)))
+    pieces.sort(key=lambda p: -p[0])
+    text = "; ".join(f"{np.round(a, 4).tolist()} .. {np.round(b, 4).tolist()} m ({c} cells)"
+                     for c, a, b in pieces[:limit])
+    more = f" and {n - limit} smaller pieces" if n > limit else ""
+    return (f"the cavity's opening (its highest layer) is {n} piece{'s' if n > 1 else ''}: "
+            f"{text}{more}")
+
+
+def check_inlet_position(plan: InletPlan, cavity_mask, mould_sample, lo, dx, idx_w,
+                         through_wall: bool = False):
     """The inlet's buffer must not overlap walls, and (STL moulds) it must pour into the
-    cavity's opening rather than onto the mould."""
+    cavity's opening rather than onto the mould, unless it is set in the wall facing the cavity
+    (inlet_hole cut its way)."""
     pts = buffer_points(plan, dx)
     shape = np.asarray(cavity_mask.shape)
     idx = np.floor((pts - np.asarray(lo)) / dx).astype(int)
@@ -177,14 +242,14 @@ def check_inlet_position(plan: InletPlan, cavity_mask, mould_sample, lo, dx, idx
     where = f"inlet at {np.round(plan.centre, 4).tolist()} m, normal {np.round(plan.normal, 3).tolist()}"
     opening = ""
     if mould_sample is not None and mould_sample.opening.any():
-        op = mould_sample.points(mould_sample.opening)
-        opening = (f"; the cavity's opening spans {np.round(op.min(axis=0), 4).tolist()} .. "
-                   f"{np.round(op.max(axis=0), 4).tolist()} m: put the inlet just above it")
+        opening = f"; {_opening_pieces(mould_sample)}: put the inlet just above one"
+    through = (" An inlet set in the mould wall, facing the cavity, cuts its own hole: its "
+               "normal must point into the cavity with only wall between.")
     if hits.any():
         raise CaseError(f"the {where} overlaps the walls: {int(hits.sum())} of its "
                         f"{len(pts)} buffer particles (the {plan.layers} layers behind the "
-                        f"inlet plane) fall on wall particles{opening}.")
-    if mould_sample is None:
+                        f"inlet plane) fall on wall particles{opening}.{through}")
+    if mould_sample is None or through_wall:
         return
     # march each inlet point along the normal: the first solid it meets must be cavity
     cav = cavity_mask
@@ -207,7 +272,7 @@ def check_inlet_position(plan: InletPlan, cavity_mask, mould_sample, lo, dx, idx
         lost += met != "cavity"
     if lost > 0.1 * plan.points:
         raise CaseError(f"the {where} is not over the cavity's opening: {lost} of its "
-                        f"{plan.points} points pour onto the mould or past it{opening}.")
+                        f"{plan.points} points pour onto the mould or past it{opening}.{through}")
 
 
 def in_outlets(case: Case, pts: np.ndarray) -> np.ndarray:
