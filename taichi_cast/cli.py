@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--end-time", type=_positive_float, default=None, help="simulated seconds")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the run already in --out (it is refused otherwise)")
+    r.add_argument("--profile", action="store_true",
+                   help="time every kernel (Taichi's kernel profiler; slows the run a little): "
+                        "the table goes into run.json 'profile' and the top kernels are printed")
     r.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its newest valid checkpoint (same case "
                         "and options)")
@@ -235,6 +238,9 @@ def cmd_run(args) -> int:
         raise TaichiCastError("--resume continues the run in --out and --overwrite replaces it: "
                               "give one of them")
     import shlex
+    if args.profile:
+        from . import runtime
+        runtime.request_profile()
     again = ["taichi-cast", "run", args.case, "--out", str(out), "--resume"]
     for item in args.set:
         again += ["--set", item]
@@ -260,6 +266,9 @@ def cmd_run(args) -> int:
             c = ", ".join(f"{v:.4g}" for v in sol["last_to_freeze"]["centroid_m"])
             print(f"  all melt solid at t = {sol['time_to_full_solidification_s']:.4g} s; "
                   f"last to freeze around ({c}) m")
+        for row in m.get("profile", [])[:8]:
+            print(f"  {row['kernel']:32s} {row['share']:6.1%} {row['calls']:8d} calls "
+                  f"{row['mean_ms']:8.3f} ms")
     return 0
 
 
@@ -333,6 +342,8 @@ def cmd_mould(args) -> int:
 
 
 def cmd_case(args) -> int:
+    import shlex
+
     from .setup.part_case import PartOptions, make_case
 
     gate = None
@@ -346,7 +357,8 @@ def cmd_case(args) -> int:
                        melt=args.melt, pour_temperature=args.pour_temperature, mould=args.mould,
                        mould_temperature=args.mould_temperature, particles=args.particles,
                        spacing=args.spacing, gate=gate, fill_time=args.fill_time,
-                       gating=args.gating)
+                       gating=args.gating,
+                       command=" ".join(["taichi-cast"] + [shlex.quote(a) for a in args.argv]))
     made = make_case(opts, log=None if args.json else (lambda m: print(m, file=sys.stderr)))
     f = made.facts
     if args.json:
@@ -493,6 +505,7 @@ def main(argv=None) -> int:
     # stdout carries results (--json); Taichi's import banner would land there
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould, "case": cmd_case,
                 "render": cmd_render, "sweep": cmd_sweep, "view": cmd_view}[args.command](args)

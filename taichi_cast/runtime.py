@@ -15,7 +15,13 @@ from .errors import TaichiCastError
 
 ARCHES = ("cpu", "cuda", "vulkan")
 
-_state = {"arch": None, "generation": 0}
+_state = {"arch": None, "generation": 0, "profile": False, "profiling": False}
+
+
+def request_profile(on: bool = True):
+    """Ask for Taichi's kernel profiler from the next init (`--profile`): every kernel launch is
+    timed, and kernel_profile() sums the times per kernel."""
+    _state["profile"] = bool(on)
 
 
 def init(arch: str = "cpu", debug: bool = False) -> int:
@@ -26,11 +32,11 @@ def init(arch: str = "cpu", debug: bool = False) -> int:
         raise TaichiCastError(
             f"arch '{arch}' is not supported: choose one of {', '.join(ARCHES)} (--arch)."
         )
-    if _state["arch"] == arch:
+    if _state["arch"] == arch and _state["profiling"] == _state["profile"]:
         return _state["generation"]
     ti_arch = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan}[arch]
     kwargs = dict(arch=ti_arch, default_fp=ti.f32, default_ip=ti.i32, debug=debug,
-                  log_level=ti.WARN)
+                  log_level=ti.WARN, kernel_profiler=_state["profile"])
     threads = os.environ.get("TAICHI_CAST_THREADS")
     if threads and arch == "cpu":
         kwargs["cpu_max_num_threads"] = int(threads)
@@ -45,6 +51,7 @@ def init(arch: str = "cpu", debug: bool = False) -> int:
             f"'{actual}'). Check the GPU driver, or run with --arch cpu."
         )
     _state["arch"] = arch
+    _state["profiling"] = _state["profile"]
     _state["generation"] += 1
     return _state["generation"]
 
@@ -55,3 +62,32 @@ def current_arch() -> str | None:
 
 def generation() -> int:
     return _state["generation"]
+
+
+def profiling() -> bool:
+    return bool(_state["profiling"])
+
+
+def kernel_profile(top: int | None = None) -> list[dict]:
+    """Kernel times since init (with the profiler on), summed per kernel and sorted by total:
+    [{kernel, calls, total_s, mean_ms, share}]. Taichi's names carry a suffix per compiled
+    instance (rates_c80_0_kernel_12_range_for): instances of one kernel are summed."""
+    import re
+
+    import taichi as ti
+
+    if not _state["profiling"]:
+        return []
+    ti.sync()
+    records = ti.lang.impl.get_runtime().prog.get_kernel_profiler_records()
+    totals: dict[str, list] = {}
+    for r in records:
+        name = re.sub(r"_c\d+_\d+.*$", "", r.name)
+        t = totals.setdefault(name, [0, 0.0])
+        t[0] += 1
+        t[1] += r.kernel_time * 1e-3          # ms -> s
+    whole = sum(t[1] for t in totals.values()) or 1.0
+    rows = [{"kernel": k, "calls": c, "total_s": s, "mean_ms": 1e3 * s / c, "share": s / whole}
+            for k, (c, s) in totals.items()]
+    rows.sort(key=lambda r: -r["total_s"])
+    return rows[:top] if top else rows

@@ -150,6 +150,8 @@ class Simulation(Reports):
         target = 1e30 if t_target is None else t_target
         clock = self.clock
         if self.stage == "heat":
+            if not self.thermal.lists_tried:
+                self.thermal.build_lists(n)                     # H0 nothing moves: neighbours once
             self.thermal.heat_time(target)                      # H1 dt: the diffusion limit
             self.thermal.conduct(n)                             # H2 eq. (24); T, f_s eq. (23)
         else:

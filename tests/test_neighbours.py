@@ -33,6 +33,15 @@ class Probe:
             self.idsum[i] = ti.cast(acc[1], ti.i32)
             self.idsq[i] = acc[2]
 
+    @ti.kernel
+    def probe_moving(self, n: ti.i32, radius: ti.f32):
+        for i in range(n):
+            acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+            self.grid.for_each_moving_neighbour(i, radius, self.task, acc)
+            self.count[i] = ti.cast(acc[0], ti.i32)
+            self.idsum[i] = ti.cast(acc[1], ti.i32)
+            self.idsq[i] = acc[2]
+
 
 def brute_force(pts, radius):
     d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
@@ -76,8 +85,63 @@ def test_neighbours_equal_brute_force(dim, deterministic):
     np.testing.assert_allclose(p.idsq.to_numpy(), idsq, rtol=0, atol=0.5)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_moving_neighbours_are_the_moving_ones(dim, deterministic):
+    """With walls (fixed) among the liquid, each cell holds its moving particles first: the
+    moving-only scan finds exactly the moving neighbours, the full scan still all of them."""
+    rng = np.random.default_rng(7 + dim)
+    lower, upper, cell = np.zeros(dim), np.array([1.0, 0.7, 0.5][:dim]), 0.1
+    n = 1500 if dim == 2 else 2500
+    pts = rng.uniform(lower, upper, size=(n, dim)).astype(np.float32).astype(np.float64)
+    fixed = (rng.random(n) < 0.6).astype(np.int32)          # 60 % walls
+    radius = 0.0937
+    p = Probe(dim, pts, lower, upper, cell, deterministic)
+    p.fixed.from_numpy(fixed)
+    p.grid.build(n)
+    order = p.grid.sorted_index.to_numpy()
+    cells = p.grid.particle_cell.to_numpy()[order]
+    assert np.all(np.diff(cells) >= 0)
+    # inside every cell: the moving particles, then the fixed ones
+    key = cells * 2 + fixed[order]
+    assert np.all(np.diff(key) >= 0)
+    count, idsum, _, d2 = brute_force(pts, radius)
+    p.probe(n, radius)
+    np.testing.assert_array_equal(p.count.to_numpy(), count)
+    adj = (d2 < radius * radius) & ~np.eye(n, dtype=bool) & (fixed == 0)[None, :]
+    p.probe_moving(n, radius)
+    np.testing.assert_array_equal(p.count.to_numpy(), adj.sum(1))
+    np.testing.assert_array_equal(p.idsum.to_numpy(), (adj * np.arange(n)).sum(1))
+    assert adj.sum(1).mean() > 2
+
+
 def test_escaped_particles_are_counted_not_lost():
     pts = np.array([[0.5, 0.5], [1.5, 0.2], [0.2, -0.1], [np.nan, 0.3]])
     p = Probe(2, pts, np.zeros(2), np.ones(2), 0.1)
     p.grid.build(len(pts))
     assert p.grid.escaped[None] == 3
+
+
+def test_moving_near_flags_the_cells_around_liquid():
+    """moving_near(i): 1 exactly where a moving particle shares particle i's 3^d block of cells
+    (one read of a dilated per-cell flag instead of 3^d counts)."""
+    rng = np.random.default_rng(3)
+    lower, upper, cell = np.zeros(3), np.array([1.0, 0.7, 0.5]), 0.1
+    n = 3000
+    pts = rng.uniform(lower, upper, size=(n, 3))
+    fixed = (rng.random(n) < 0.995).astype(np.int32)         # a few moving particles
+    p = Probe(3, pts, lower, upper, cell)
+    p.fixed.from_numpy(fixed)
+    p.grid.build(n)
+
+    @ti.kernel
+    def near(out: ti.types.ndarray()):
+        for i in range(n):
+            out[i] = p.grid.moving_near(i)
+    got = np.zeros(n, np.int32)
+    near(got)
+    c = np.floor(pts.astype(np.float32) / cell).astype(int)
+    moving = c[fixed == 0]
+    want = (np.abs(c[:, None, :] - moving[None, :, :]).max(-1) <= 1).any(1)
+    np.testing.assert_array_equal(got, want.astype(np.int32))
+    assert 0.1 < want.mean() < 0.9

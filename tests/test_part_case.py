@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from conftest import ROOT
+from conftest import MOULDS, ROOT
 from taichi_cast.case import load_case
 from taichi_cast.errors import CaseError
 from taichi_cast.setup.layout import build_layout
@@ -226,3 +226,22 @@ def test_inlet_in_the_wall_pours(tmp_path):
     fill = run["fill"]
     assert fill["mass_entered_kg"] == pytest.approx(fill["mass_flow_rate_kg_s"] * 0.06, rel=0.1)
     assert fill["fill_fraction"] > 0.03
+
+
+def test_shipped_example_is_what_the_command_writes(tmp_path):
+    """moulds/bearing_block.toml and its fused casting are exactly what `taichi-cast case` makes
+    from moulds/bearing_block.stl (docs/parts.md gives the command)."""
+    import shutil
+    try:
+        import tomllib
+    except ImportError:                    # Python 3.10
+        import tomli as tomllib
+    shutil.copy(MOULDS / "bearing_block.stl", tmp_path / "bearing_block.stl")
+    r = _cli("case", "bearing_block.stl", "--out", "bearing_block.toml", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    made = tomllib.loads((tmp_path / "bearing_block.toml").read_text())
+    shipped = tomllib.loads((MOULDS / "bearing_block.toml").read_text())
+    assert made == shipped
+    a = trimesh.load(tmp_path / "bearing_block_casting.stl")
+    b = trimesh.load(MOULDS / "bearing_block_casting.stl")
+    assert a.volume == pytest.approx(b.volume, rel=1e-9) and len(a.faces) == len(b.faces)

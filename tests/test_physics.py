@@ -75,7 +75,11 @@ def test_hydrostatic_pressure(settled_tank):
     assert max(abs(e) for e in errors) < 0.05, errors
     # nothing left the tank and the liquid is at rest
     assert np.all((x > 0) & (x < [0.2, 0.2]))
-    assert np.linalg.norm(v, axis=1).max() < 0.05
+    # (the fastest of 1,200 particles at one instant moves with the rounding of the sums: 0.041
+    # or 0.053 m/s for two equivalent neighbour orders at 1 s, 0.041 or 0.027 at 1.5 s; the 99th
+    # percentile moves by 3 %: 0.0295 and 0.0304)
+    speed = np.linalg.norm(v, axis=1)
+    assert np.percentile(speed, 99) < 0.04 and speed.max() < 0.07
 
 
 def test_mass_is_conserved_exactly(settled_tank):

@@ -160,6 +160,24 @@ def test_bench_json():
         res["fluid_particle_steps_per_s"] * res["neighbours_mean"])
 
 
+def test_run_profile_times_every_kernel(tmp_path):
+    """--profile: Taichi's kernel profiler, summed per kernel into run.json; the flow passes
+    are there and the shares add up to one."""
+    out = tmp_path / "out"
+    r = _cli("run", str(MOULDS / "dambreak_2d.toml"), "--quick", "--end-time", "0.01",
+             "--no-render", "--profile", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    prof = json.loads((out / "run.json").read_text())["profile"]
+    names = {row["kernel"] for row in prof}
+    assert {"rates", "integrate", "equation_of_state"} <= names, names
+    assert sum(row["share"] for row in prof) == pytest.approx(1.0)
+    steps = json.loads((out / "run.json").read_text())["steps"]
+    # one record per launch of each of the kernel's parallel loops (rates has two)
+    calls = next(row for row in prof if row["kernel"] == "rates")["calls"]
+    assert calls >= steps and calls % steps == 0
+    assert "rates" in r.stdout
+
+
 def test_one_version_string_from_the_package_metadata():
     """pyproject.toml's version, read through the installed package's metadata, is
     taichi_cast.__version__, `taichi-cast --version` and run.json's; a source tree that was

@@ -341,3 +341,33 @@ def test_the_interface_coefficient_defaults_by_mould_material(tmp_path):
     # first melt is deep in the mushy range
     liquidus = PRESETS["a356"].liquidus
     assert lows[None] > liquidus - 5.0 and lows["perfect"] < lows[None] - 20.0, lows
+
+
+def test_heat_only_neighbour_lists_give_the_grid_scan():
+    """In the heat-only stage nothing moves: each particle's neighbours are listed once (issue
+    17). The lists hold exactly the pairs inside the support, and the stage gives what scanning
+    the grid every step gives, to f32 rounding (fast-math may order the sums differently)."""
+    from scipy.spatial import cKDTree
+
+    from conftest import MOULDS
+    from taichi_cast.case import load_case
+    case = load_case(str(MOULDS / "step_plate_2d.toml"))
+    case = case.model_copy(update={"sph": case.sph.model_copy(update={"spacing": 0.002})})
+    snaps = []
+    for use_lists in (True, False):
+        sim = Simulation(case)
+        if not use_lists:
+            sim.thermal._lists.tried = True           # never build them: scan the grid
+        sim.advance_to(6.0)
+        assert sim.stage == "heat" and sim.thermal.listed == use_lists
+        snaps.append(sim.snapshot())
+        if use_lists:
+            s = snaps[0]
+            conducting = s["kind"] < 5                  # all but vented: melt, frozen, mould
+            pts = s["x"][conducting]
+            support = 2 * case.sph.smoothing_ratio * case.sph.spacing
+            pairs = cKDTree(pts).query_pairs(support * (1 - 1e-6), output_type="ndarray")
+            assert sim.thermal._lists.pairs == pytest.approx(2 * len(pairs), rel=1e-3)
+    T0, T1 = snaps[0]["T"], snaps[1]["T"]
+    assert np.ptp(T1) > 300                              # a real thermal field
+    assert np.abs(T0 - T1).max() < 1e-3

@@ -226,7 +226,10 @@ class Mould(_Strict):
 class Thermal(_Strict):
     enabled: bool = Field(True, description="heat conduction (eq. 24) and solidification")
     diffusion_number: float = Field(
-        0.1, gt=0.0, le=0.25, description="dt <= diffusion_number * rho c_p h^2 / k")
+        0.25, gt=0.0, le=0.25,
+        description="dt <= diffusion_number * rho c_p h^2 / k; measured stable up to 0.8 and "
+                    "unstable at 1.2 (3D plate_casting at 4 mm, 2D step_plate_2d at 1 mm): 0.25 "
+                    "keeps a margin over 3, within 0.13 K of 0.1 after 60 s")
     heat_only: Literal["after_rest", "from_start", "never"] = Field(
         "after_rest", description="when flow stops and only conduction is computed, with the "
                                   "diffusion time step: once the melt has come to rest (or at "

@@ -390,6 +390,10 @@ class RunRecorder:
             "fill": sim.fill_summary(), "outflow": sim.outflow_summary(),
             "history": {"columns": list(HISTORY_COLUMNS), "rows": self.history},
         })
+        from .. import runtime
+        if runtime.profiling():
+            # --profile: Taichi's kernel profiler, summed per kernel (docs/benchmarks.md)
+            m["profile"] = runtime.kernel_profile()
         try:
             self.folder.write_fill_map(sim.fill_map())
             if sim.finished and m["status"] == "completed":

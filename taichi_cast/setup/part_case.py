@@ -71,6 +71,7 @@ class PartOptions:
     gate: tuple | None = None            # (x, y, z) m: where the gating lands on the part
     fill_time: float | None = None
     gating: str = "auto"                 # auto | generated | part
+    command: str | None = None           # the command line, written into the case's header
 
 
 @dataclass
@@ -101,11 +102,13 @@ def thin_sections(cavity: np.ndarray, origin, dx: float) -> dict:
     ball = (sum(g ** 2 for g in np.meshgrid(r, r, r, indexing="ij")) <= 2.25)
     thin = cavity & ~ndimage.binary_opening(cavity, structure=ball)
     n = int(thin.sum())
-    out = {"cells": n, "fraction": n / max(int(cavity.sum()), 1)}
+    depth_all = ndimage.distance_transform_edt(cavity)
+    out = {"cells": n, "fraction": n / max(int(cavity.sum()), 1),
+           "max_inscribed_m": float(depth_all.max()) * dx}
     if n:
         pts = origin + (np.argwhere(thin) + 0.5) * dx
         out["bbox_m"] = [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()]
-        depth = ndimage.distance_transform_edt(cavity)[thin]
+        depth = depth_all[thin]
         out["typical_thickness_m"] = float(2.0 * np.median(depth) * dx)
     return out
 
@@ -357,9 +360,12 @@ def make_case(o: PartOptions, log=None) -> PartCase:
         warnings.append(f"the melt enters the part at about {ingate_speed:.2g} m/s, above the "
                         f"{CAMPBELL_SPEED} m/s critical ingate speed (Campbell): its surface will "
                         f"fold in oxide; a bottom-gated system would keep it below")
-    # ---- the mould
+    # ---- the mould: twice the penetration depth sqrt(alpha t) of the casting's freezing time,
+    # where the erfc profile of a semi-infinite mould has fallen to 16 % of the interface's rise
+    # (sqrt(alpha t) alone left coffee_cup's sand 8.7 mm thick: soaked through, it held the heat
+    # and the cup was still 527 C on average after 140 s, against Chvorinov's 46 s)
     alpha = mould_mat.conductivity / (mould_mat.density * mould_mat.specific_heat)
-    penetration = math.sqrt(alpha * t_solid)
+    penetration = 2.0 * math.sqrt(alpha * t_solid)
     layers = max(3, int(math.ceil(penetration / dx - 1e-9)))
     if layers > 12:
         warnings.append(f"the heat penetrates {penetration * 1e3:.3g} mm of mould during "
@@ -370,7 +376,13 @@ def make_case(o: PartOptions, log=None) -> PartCase:
     v_max = math.sqrt(2 * G * drop) + (gating.get("gate_speed") or 0.0)
     v_in = q_mass / (melt.density * math.pi * r_in ** 2)
     v_max = max(v_max, v_in)
-    end_time = float(f"{max(3.0 * t_solid + 2 * t_fill, 10 * t_fill):.2g}")
+    # the end time is only a cap (the run stops when all is solid): the thickest section freezes
+    # last, the gating's (a basin d x h: modulus about d h / (4 h + d)) or the part's thickest
+    # (inscribed radius r: modulus about r / 2, between a plate's r and a sphere's r / 3)
+    m_thick = max(modulus, thin.get("max_inscribed_m", 0.0) / 2.0,
+                  _gating_modulus(gating))
+    t_last, _ = freezing_time(melt, mould_mat, mould_name, m_thick, T_pour, T_mould, htc)
+    end_time = float(f"{max(4.0 * t_last + 2 * t_fill, 10 * t_fill):.2g}")
     name = out.stem
     rel_stl = os.path.relpath(casting_stl.resolve(), out.parent.resolve())
     text = _case_text(
@@ -481,6 +493,18 @@ def _generate_gating(o: PartOptions, cavity, origin, dx, q_volume):
     return pieces, gating, inlet, d_plunger / 2 - 0.5 * dx, gate_speed
 
 
+def _gating_modulus(g: dict) -> float:
+    """V / A of the generated basin (diameter d, depth h: d h / (4 h + d)) or biscuit, and of
+    the sprue or gate (a long cylinder: d / 4); 0 for the part's own opening."""
+    if g.get("kind") != "generated":
+        return 0.0
+    if "basin_diameter_m" in g:
+        d, h = g["basin_diameter_m"], g["basin_depth_m"]
+        return max(d * h / (4 * h + d), g["sprue_diameter_m"] / 4)
+    d, h = g["plunger_diameter_m"], g["biscuit_height_m"]
+    return max(d * h / (4 * h + d), g["gate_diameter_m"] / 4)
+
+
 def _no_landing(o, d, dx):
     if o.gate is not None:
         return CaseError(
@@ -505,6 +529,7 @@ def _case_text(*, o, name, part, dx, why_dx, v_max, inlet_centre, r_in, q_mass, 
         + (f" ({gating['system']}, fused to the part in {Path(stl).name})"
            if gating["kind"] == "generated" else " (the inlet pours into the part's own top "
                                                   "opening)"),
+    ] + ([f"# made by: {o.command}"] if o.command else []) + [
         "schema = 1",
         f'name = "{name}"',
         "dim = 3",
@@ -569,6 +594,10 @@ def _case_text(*, o, name, part, dx, why_dx, v_max, inlet_centre, r_in, q_mass, 
               "rest_time = 0.05",
               f"max_flow_time = {_fmt(1.5 * t_fill + (0.5 if gravity else 0.02), 3)}   # then "
               f"heat only",
+              "",
+              "[render]",
+              "png = false     # every frame as PNG is hundreds of MB in 3D; the videos and the "
+              "result maps are written, `taichi-cast render OUTDIR` makes PNGs",
               "",
               "[output]",
               f"fps = {_fmt(max(60.0 / t_fill, 10.0), 3)}",

@@ -51,7 +51,8 @@ class Boundary:
                 p = 0.0
                 if self.grid.moving_near(i) > 0:
                     acc = ti.Vector([0.0, 0.0])
-                    self.grid.for_each_neighbour(i, self.max_support, self._wall_task, acc)
+                    self.grid.for_each_moving_neighbour(i, self.max_support, self._wall_task,
+                                                        acc)
                     if acc[1] > 0.0:
                         p = ti.max(acc[0] / acc[1], 0.0)
                 m = self.f.props.material[i]

@@ -7,7 +7,11 @@ the 3^d cells around it. Each build:
 1. bins every particle (cell index per particle, particles per cell by atomic counts),
 2. takes an exclusive prefix sum of the counts (a blocked two-level scan written in Taichi, because
    `ti.algorithms.PrefixSumExecutor` runs only on CUDA/Vulkan),
-3. scatters particle indices into cell order (a stable counting sort).
+3. scatters particle indices into cell order (a stable counting sort), the moving particles of
+   each cell first and its fixed ones (walls) after them, so a scan that wants only the liquid
+   (the walls' extrapolated pressure) reads each cell's first `cell_moving` slots and never
+   touches the mould (issue 17: that pass read some 475 candidates per wall particle, nearly all
+   of them wall, and took 47 % of a 3D pour's step).
 
 There is no per-cell capacity: a cell holds as many particles as land in it. Cells are numbered
 x-fastest, so the three cells (ix-1..ix+1) of one (iy, iz) row are contiguous in the sorted order and
@@ -68,6 +72,8 @@ class NeighbourGrid:
         self.cell_count = ti.field(ti.i32, shape=self.num_bins)
         self.cell_moving = ti.field(ti.i32, shape=self.num_bins)
         self.cell_start = ti.field(ti.i32, shape=self.num_bins + 1)
+        self.cell_fixed_cursor = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_near_moving = ti.field(ti.i32, shape=self.num_bins)   # 1: moving within 3^d
         self.block_sum = ti.field(ti.i32, shape=self.num_blocks)
         self.particle_cell = ti.field(ti.i32, shape=capacity)
         self.sorted_index = ti.field(ti.i32, shape=capacity)  # sorted slot -> particle index
@@ -77,7 +83,7 @@ class NeighbourGrid:
 
     @staticmethod
     def memory_bytes(num_cells: int, capacity: int, dim: int = 3) -> int:
-        return 4 * (3 * num_cells + (2 + dim) * capacity)
+        return 4 * (5 * num_cells + (2 + dim) * capacity)
 
     # ---------------------------------------------------------------- binning
     @ti.func
@@ -154,30 +160,64 @@ class NeighbourGrid:
                 self.block_sum[k] = s
                 s += t
             self.cell_start[self.num_bins] = s
-        # level 3: add the block offsets; cell_count becomes the fill cursor of the scatter
+        # level 3: add the block offsets; cell_count becomes the scatter's cursor of the moving
+        # particles, cell_fixed_cursor that of the fixed ones (after the moving)
         for k in range(self.num_bins):
             self.cell_start[k] += self.block_sum[k // SCAN_BLOCK]
             self.cell_count[k] = 0
+            self.cell_fixed_cursor[k] = 0
+
+    @ti.func
+    def _is_moving(self, i):
+        """Counted in cell_moving by _count (a retired particle's code is never 0)."""
+        return self.fixed[i] == 0
 
     @ti.kernel
     def _scatter_serial(self, n: ti.i32):
         ti.loop_config(serialize=True)
         for i in range(n):
             c = self.particle_cell[i]
-            slot = self.cell_start[c] + self.cell_count[c]
-            self.cell_count[c] += 1
+            slot = self.cell_start[c]
+            if self._is_moving(i):
+                slot += self.cell_count[c]
+                self.cell_count[c] += 1
+            else:
+                slot += self.cell_moving[c] + self.cell_fixed_cursor[c]
+                self.cell_fixed_cursor[c] += 1
             self.sorted_index[slot] = i
 
     @ti.kernel
     def _scatter_atomic(self, n: ti.i32):
         for i in range(n):
             c = self.particle_cell[i]
-            slot = self.cell_start[c] + ti.atomic_add(self.cell_count[c], 1)
+            slot = self.cell_start[c]
+            if self._is_moving(i):
+                slot += ti.atomic_add(self.cell_count[c], 1)
+            else:
+                slot += self.cell_moving[c] + ti.atomic_add(self.cell_fixed_cursor[c], 1)
             self.sorted_index[slot] = i
+
+    @ti.kernel
+    def _dilate_moving(self):
+        """cell_near_moving: 1 in every cell with a moving particle in its 3^d block, so a fixed
+        particle learns whether liquid is near from one read instead of 3^d."""
+        for c in range(self.num_bins):
+            self.cell_near_moving[c] = 0
+        for c in ti.grouped(ti.ndrange(*self.shape)):
+            if self.cell_moving[self.linear(c)] > 0:
+                for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
+                    cc = c + off
+                    inside = True
+                    for d in ti.static(range(self.dim)):
+                        if cc[d] < 0 or cc[d] >= self.grid_shape[d]:
+                            inside = False
+                    if inside:
+                        self.cell_near_moving[self.linear(cc)] = 1
 
     def build(self, n: int):
         """Bin the first n particles and sort their indices by cell."""
         self._count(n)
+        self._dilate_moving()
         self._scan()
         if self.deterministic:
             self._scatter_serial(n)
@@ -195,18 +235,16 @@ class NeighbourGrid:
     # ------------------------------------------------------------- neighbours
     @ti.func
     def moving_near(self, i):
-        """Number of moving particles in the 3^d cells around particle i."""
+        """1 if a moving particle is in the 3^d cells around particle i (at the last build)."""
+        return self.cell_near_moving[self.cell_of(i)]
+
+    @ti.func
+    def cell_of(self, i):
+        """Particle i's cell at the last build (clamped into the grid)."""
         c = self.cell_coord(self.local[i])
-        total = 0
-        for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
-            cc = c + off
-            inside = True
-            for d in ti.static(range(self.dim)):
-                if cc[d] < 0 or cc[d] >= self.grid_shape[d]:
-                    inside = False
-            if inside:
-                total += self.cell_moving[self.linear(cc)]
-        return total
+        for d in ti.static(range(self.dim)):
+            c[d] = ti.max(0, ti.min(c[d], self.grid_shape[d] - 1))
+        return self.linear(c)
 
     @ti.func
     def _scan_range(self, i, xi, radius2, k0, k1, task: ti.template(), acc: ti.template()):
@@ -247,3 +285,21 @@ class NeighbourGrid:
                             row = self.grid_shape[0] * (cy + self.grid_shape[1] * cz)
                             self._scan_range(i, xi, radius2, self.cell_start[row + x_lo],
                                              self.cell_start[row + x_hi + 1], task, acc)
+
+    @ti.func
+    def for_each_moving_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
+        """As for_each_neighbour, over the moving particles (the liquid) only: each of the 3^d
+        cells' first cell_moving slots, where the build put them."""
+        xi = self.local[i]
+        c = self.cell_coord(xi)
+        radius2 = radius * radius
+        for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
+            cc = c + off
+            inside = True
+            for d in ti.static(range(self.dim)):
+                if cc[d] < 0 or cc[d] >= self.grid_shape[d]:
+                    inside = False
+            if inside:
+                lin = self.linear(cc)
+                k0 = self.cell_start[lin]
+                self._scan_range(i, xi, radius2, k0, k0 + self.cell_moving[lin], task, acc)

@@ -28,6 +28,9 @@
   crystals). Frozen particles do not remelt.
 """
 
+from types import SimpleNamespace
+
+import numpy as np
 import taichi as ti
 
 from ..kinds import FLUID, FROZEN, VENTED, WALL
@@ -66,6 +69,7 @@ class Thermal:
             self.T_ext = float(mould.exterior_temperature)
             self.h_ext = float(mould.exterior_htc or 0.0)
             self.interface_htc = float(res.interface_htc)
+        self._lists = SimpleNamespace(tried=False, ready=False, pairs=0)   # build_lists
         vec = fields.vec
         # the conduction pass's per-particle carry: sums and i's own values
         self.heat_acc_t = ti.types.struct(dH=ti.f32, grad=vec, solid=ti.i32, T=ti.f32, k=ti.f32,
@@ -184,9 +188,97 @@ class Thermal:
         self.f.record.t_frozen[i] = ti.cast(t_now, ti.f32)
         ti.atomic_add(self.f.tally.frozen_count[None], 1)
 
-    # ------------------------------------------------------------ passes
+    # ------------------------------------------------------------ heat-only neighbour lists
+    # In the heat-only stage nothing moves, so each particle's neighbours are found once: the
+    # grid's candidates (3^d cells, some 475 in 3D at support 2.6 dx) are scanned a last time and
+    # the ~75 inside the support kept, in the grid's order, with their x_ij. The conduction pass
+    # then walks that list with the same pair task, so it sums the same terms in the same order
+    # (the heat-only stage gives the same numbers with or without lists).
+    LIST_BYTES_MAX = 2 * 1024 ** 3
+
+    def build_lists(self, n: int) -> bool:
+        """Neighbour lists for the heat-only stage (after the last grid build); False where they
+        would take more than LIST_BYTES_MAX (the pass then scans the grid as in the flow). They
+        live in a plain namespace, not a component, so a checkpoint does not carry them: they
+        are rebuilt from the grid it restores, at the next heat-only step."""
+        lists = SimpleNamespace(tried=True, ready=False, pairs=0)
+        self._lists = lists
+        lists.start = ti.field(ti.i32, shape=n + 1)
+        self._count_pairs(n)
+        counts = lists.start.to_numpy()[:n].astype(np.int64)
+        pairs = int(counts.sum())
+        if pairs * 4 * (1 + self.dim) > self.LIST_BYTES_MAX or pairs >= 2 ** 31:
+            return False
+        starts = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(counts, out=starts[1:])
+        lists.start.from_numpy(starts)
+        lists.j = ti.field(ti.i32, shape=max(pairs, 1))
+        lists.x = ti.Vector.field(self.dim, ti.f32, shape=max(pairs, 1))
+        self._fill_pairs(n)
+        lists.ready, lists.pairs = True, pairs
+        return True
+
+    @property
+    def lists_tried(self) -> bool:
+        return self._lists.tried
+
+    @property
+    def listed(self) -> bool:
+        return self._lists.ready
+
+    @ti.func
+    def _in_support(self, i, j, r2):
+        h = self.f.pair_h(i, j)
+        return r2 < 4.0 * h * h and r2 > 1e-12 * h * h        # as _heat_task
+
+    @ti.func
+    def _count_task(self, i, j, xij, r2, acc: ti.template()):
+        if self._in_support(i, j, r2):
+            acc[0] += 1
+
+    @ti.func
+    def _fill_task(self, i, j, xij, r2, acc: ti.template()):
+        if self._in_support(i, j, r2):
+            self._lists.j[acc[0]] = j
+            self._lists.x[acc[0]] = xij
+            acc[0] += 1
+
     @ti.kernel
-    def conduct(self, n: ti.i32):
+    def _count_pairs(self, n: ti.i32):
+        for i in range(n):
+            acc = ti.Vector([0])
+            if self._conducts(self.f.props.kind[i]):
+                self.grid.for_each_neighbour(i, self.max_support, self._count_task, acc)
+            self._lists.start[i] = acc[0]
+
+    @ti.kernel
+    def _fill_pairs(self, n: ti.i32):
+        for i in range(n):
+            if self._conducts(self.f.props.kind[i]):
+                acc = ti.Vector([self._lists.start[i]])
+                self.grid.for_each_neighbour(i, self.max_support, self._fill_task, acc)
+
+    @ti.func
+    def _for_each_listed(self, i, task: ti.template(), acc: ti.template()):
+        for k in range(self._lists.start[i], self._lists.start[i + 1]):
+            xij = self._lists.x[k]
+            task(i, self._lists.j[k], xij, xij.dot(xij), acc)
+
+    @ti.func
+    def _conducts(self, kind):
+        return kind < VENTED and (kind != WALL or ti.static(self.sw.mould_thermal))
+
+    # ------------------------------------------------------------ passes
+    def conduct(self, n: int):
+        """Eq. (24) since the last pass (below); in the heat-only stage over the neighbour
+        lists once they are built."""
+        if self.listed:
+            self._conduct(n, True)
+        else:
+            self._conduct(n, False)
+
+    @ti.kernel
+    def _conduct(self, n: ti.i32, listed: ti.template()):
         """Rates of eq. (24) for every particle, then forward-Euler H over the time since the last
         pass, the exterior condition, T and f_s from H, freezing and the solidification records."""
         dt = self.f.clock.t[None] - self.f.clock.t_heat[None]
@@ -200,8 +292,10 @@ class Thermal:
                 wall_i = 1 if kind == WALL else 0
                 acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
                                       T=self.f.state.T[i], k=self.f.work.k[i], wall=wall_i)
-                self.grid.for_each_neighbour(i, self.max_support,
-                                             self._heat_task, acc)
+                if ti.static(listed):
+                    self._for_each_listed(i, self._heat_task, acc)
+                else:
+                    self.grid.for_each_neighbour(i, self.max_support, self._heat_task, acc)
                 rho_th = self.f.state.rho[i]
                 if wall_i == 1:
                     rho_th = self.f.mat.rho_th[m]
