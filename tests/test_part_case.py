@@ -131,6 +131,23 @@ def test_die_case_writes_a_shot(tmp_path):
     assert rows[0][1] == pytest.approx(0.3)
 
 
+def test_die_shot_is_not_stopped_by_its_own_biscuit(tmp_path):
+    """The slow phase stands the biscuit full at more than the plunger's rho v^2: a shot is ended
+    by the fill threshold only, never as 'backed up to the inlet' (it stopped at 4.7 %)."""
+    stl = bracket(tmp_path / "bracket.stl", tilt_deg=0.0)
+    facts, run = None, None
+    r = _cli("case", stl, "--out", tmp_path / "die.toml", "--process", "die", "--particles",
+             "1200", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = _cli("run", tmp_path / "die.toml", "--end-time", "0.08", "--no-render", "--quiet",
+             "--out", tmp_path / "run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    fill = json.loads((tmp_path / "run" / "run.json").read_text())["fill"]
+    assert fill["filled_by"] is None and fill["ended_by"] == "end_time"
+    # the slow phase (0.3 m/s) fills biscuit and gate first: the plunger has moved 0.3 x 0.08 m
+    assert fill["shot"]["plunger_travel_m"] == pytest.approx(0.3 * 0.08, rel=0.05)
+
+
 def test_thin_sections_named():
     dx = 1.0
     plate = np.zeros((20, 20, 8), bool)

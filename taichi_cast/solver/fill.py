@@ -40,6 +40,10 @@ class Fill:
         self.opening_cells = int((layout.cavity_code == 2).sum())      # the cup's
         self.stream_cells = int((layout.cavity_code == 3).sum())       # the inlet stream's
         self.inlet_speed_nominal = float(layout.inlet.speed) if layout.inlet is not None else 0.0
+        # a die-casting plunger drives the melt into a closed die whatever the pressure ahead
+        # (its slow phase stands the biscuit full at far more than rho v^2): only the fill
+        # threshold ends a shot (`taichi-cast case --process die` stopped at 4.7 % otherwise)
+        self.shot = layout.inlet is not None and layout.inlet.shot is not None
         rho_in = float(res.materials.rho0[layout.inlet_material]) if layout.inlet else 0.0
         self.p_backed_up = BACKED_UP * 0.5 * rho_in * self.inlet_speed_nominal ** 2
         self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f64)
@@ -53,7 +57,7 @@ class Fill:
         st.fraction = int(self.f.fill.count[None]) / self.cells
         cup_full = (self.opening_cells > 0 and
                     int(self.f.fill.opening_count[None]) >= OPENING_FULL * self.opening_cells)
-        backed_up = (self.opening_cells == 0 and self.stream_cells > 0 and
+        backed_up = (not self.shot and self.opening_cells == 0 and self.stream_cells > 0 and
                      int(self.f.fill.stream_count[None]) >= OPENING_FULL * self.stream_cells)
         if st.time is None and (st.fraction >= self.threshold or
                                 ((cup_full or backed_up) and poured)):
