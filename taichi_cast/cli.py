@@ -359,7 +359,7 @@ def cmd_case(args) -> int:
                        spacing=args.spacing, gate=gate, fill_time=args.fill_time,
                        gating=args.gating,
                        command=" ".join(["taichi-cast"] + [shlex.quote(a) for a in args.argv]))
-    made = make_case(opts, log=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    made = make_case(opts)
     f = made.facts
     if args.json:
         print(json.dumps(f))

@@ -24,20 +24,20 @@ class Probe:
         acc[1] += ti.cast(j, ti.f64)
         acc[2] += ti.cast(j, ti.f64) * ti.cast(j, ti.f64)
 
-    @ti.kernel
-    def probe(self, n: ti.i32, radius: ti.f32):
-        for i in range(n):
-            acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-            self.grid.for_each_neighbour(i, radius, self.task, acc)
-            self.count[i] = ti.cast(acc[0], ti.i32)
-            self.idsum[i] = ti.cast(acc[1], ti.i32)
-            self.idsq[i] = acc[2]
+    def probe(self, n, radius):
+        self._probe(n, radius, False)
+
+    def probe_moving(self, n, radius):
+        self._probe(n, radius, True)
 
     @ti.kernel
-    def probe_moving(self, n: ti.i32, radius: ti.f32):
+    def _probe(self, n: ti.i32, radius: ti.f32, moving_only: ti.template()):
         for i in range(n):
             acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-            self.grid.for_each_moving_neighbour(i, radius, self.task, acc)
+            if ti.static(moving_only):
+                self.grid.for_each_moving_neighbour(i, radius, self.task, acc)
+            else:
+                self.grid.for_each_neighbour(i, radius, self.task, acc)
             self.count[i] = ti.cast(acc[0], ti.i32)
             self.idsum[i] = ti.cast(acc[1], ti.i32)
             self.idsq[i] = acc[2]

@@ -135,7 +135,6 @@ def test_die_shot_is_not_stopped_by_its_own_biscuit(tmp_path):
     """The slow phase stands the biscuit full at more than the plunger's rho v^2: a shot is ended
     by the fill threshold only, never as 'backed up to the inlet' (it stopped at 4.7 %)."""
     stl = bracket(tmp_path / "bracket.stl", tilt_deg=0.0)
-    facts, run = None, None
     r = _cli("case", stl, "--out", tmp_path / "die.toml", "--process", "die", "--particles",
              "1200", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

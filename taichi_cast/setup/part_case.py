@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -80,7 +80,6 @@ class PartCase:
     facts: dict
     case_text: str
     casting_stl: Path | None = None      # the fused part + gating, when one was generated
-    reasons: list = field(default_factory=list)
 
 
 # ------------------------------------------------------------------ the part on the lattice
@@ -261,7 +260,7 @@ def _check_options(o: PartOptions):
         raise CaseError(f"--units {o.units}: give one of {', '.join(UNITS)}")
 
 
-def make_case(o: PartOptions, log=None) -> PartCase:
+def make_case(o: PartOptions) -> PartCase:
     """Plan and write the case for a part (and the fused STL when gating is generated)."""
     _check_options(o)
     part_path = Path(o.stl)
@@ -337,14 +336,12 @@ def make_case(o: PartOptions, log=None) -> PartCase:
         raise CaseError(f"--gating part: the part's top opening is only {2 * op_radius * 1e3:.2g} "
                         f"mm wide at spacing {dx * 1e3:.3g} mm, too narrow for an inlet: let the "
                         f"gating be generated (--gating auto)")
-    pieces, gating = [], {}
     if use_part:
         r_in = float(min(stream_r, op_radius - 1.0 * dx))
         r_in = max(r_in, 1.5 * dx)
         inlet_centre = [op_centre[0], op_centre[1], op_z + 2.0 * dx]
         gating = {"kind": "part opening", "opening_area_m2": op_area,
                   "opening_width_m": 2 * op_radius}
-        drop = inlet_centre[2] - mesh.bounds[0][2]
         ingate_speed = math.sqrt(2 * G * (inlet_centre[2] - op_z + dx))
         casting_stl, casting_mesh = part_path, mesh
     else:
@@ -352,7 +349,7 @@ def make_case(o: PartOptions, log=None) -> PartCase:
             o, cavity, origin, dx, q_volume)
         casting_stl = out.with_name(out.stem + "_casting.stl")
         casting_mesh = fuse(mesh, pieces, casting_stl, factor)
-        drop = inlet_centre[2] - mesh.bounds[0][2]
+    drop = inlet_centre[2] - mesh.bounds[0][2]       # from the inlet to the part's bottom
     # the fused mesh is in the file's units, the part's mesh in metres
     gated_volume = volume if use_part else float(casting_mesh.volume) * factor ** 3
     q_mass = melt.density * gated_volume / t_fill
@@ -392,7 +389,7 @@ def make_case(o: PartOptions, log=None) -> PartCase:
         penetration=penetration, t_solid=t_solid, why_solid=why_solid, htc=htc,
         htc_source=htc_source, end_time=end_time, mass=mass, volume=volume)
     out.write_text(text)
-    counts = _check_written(out, dx, layers, t_fill)
+    counts = _check_written(out, t_fill)
     facts = {
         "case": str(out), "stl": str(casting_stl), "part_stl": str(part_path),
         "spacing_m": dx, "spacing_rule": why_dx, "part_particles": int(cavity.sum()),
@@ -410,7 +407,7 @@ def make_case(o: PartOptions, log=None) -> PartCase:
     return PartCase(facts=facts, case_text=text, casting_stl=None if use_part else casting_stl)
 
 
-def _check_written(path: Path, dx: float, layers: int, t_fill: float) -> dict:
+def _check_written(path: Path, t_fill: float) -> dict:
     """Load the written case as `taichi-cast run` will, sample its mould, and estimate the fill's
     steps and wall time."""
     from ..case import load_case
@@ -422,12 +419,11 @@ def _check_written(path: Path, dx: float, layers: int, t_fill: float) -> dict:
     build_layout(case, res, sampled)          # the inlet and mould checks a run makes first
     dt = min(res.dt_cfl_c / (res.sound_speed + res.max_expected_speed), res.dt_visc)
     steps = int(math.ceil(t_fill / dt))
-    s = sampled
-    n = int(s.cavity.sum() + s.wall.sum())
-    return {"cavity_particles": int(s.cavity.sum()), "mould_particles": int(s.wall.sum()),
+    cavity, wall = int(sampled.cavity.sum()), int(sampled.wall.sum())
+    return {"cavity_particles": cavity, "mould_particles": wall,
             "time_step_s": dt, "fill_steps": steps,
-            "fill_wall_s_estimate": steps * n / THROUGHPUT,
-            "warnings": list(s.report.warnings) + list(res.warnings)}
+            "fill_wall_s_estimate": steps * (cavity + wall) / THROUGHPUT,
+            "warnings": list(sampled.report.warnings) + list(res.warnings)}
 
 
 def _generate_gating(o: PartOptions, cavity, origin, dx, q_volume):

@@ -136,7 +136,7 @@ class NeighbourGrid:
                     ti.atomic_add(self.escaped[None], 1)
                     ti.atomic_max(self.escaped_example[None], i)
                 lin = self.linear(c)
-                if self.fixed[i] == 0:
+                if self._is_moving(i):
                     ti.atomic_add(self.cell_moving[lin], 1)
             self.particle_cell[i] = lin
             ti.atomic_add(self.cell_count[lin], 1)
@@ -169,7 +169,8 @@ class NeighbourGrid:
 
     @ti.func
     def _is_moving(self, i):
-        """Counted in cell_moving by _count (a retired particle's code is never 0)."""
+        """A moving particle (code 0): counted in cell_moving, first in its cell (a retired
+        particle's code is never 0)."""
         return self.fixed[i] == 0
 
     @ti.kernel
@@ -207,11 +208,7 @@ class NeighbourGrid:
             if self.cell_moving[self.linear(c)] > 0:
                 for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
                     cc = c + off
-                    inside = True
-                    for d in ti.static(range(self.dim)):
-                        if cc[d] < 0 or cc[d] >= self.grid_shape[d]:
-                            inside = False
-                    if inside:
+                    if self._in_grid(cc):
                         self.cell_near_moving[self.linear(cc)] = 1
 
     def build(self, n: int):
@@ -237,6 +234,14 @@ class NeighbourGrid:
     def moving_near(self, i):
         """1 if a moving particle is in the 3^d cells around particle i (at the last build)."""
         return self.cell_near_moving[self.cell_of(i)]
+
+    @ti.func
+    def _in_grid(self, c):
+        inside = True
+        for d in ti.static(range(self.dim)):
+            if c[d] < 0 or c[d] >= self.grid_shape[d]:
+                inside = False
+        return inside
 
     @ti.func
     def cell_of(self, i):
@@ -295,11 +300,7 @@ class NeighbourGrid:
         radius2 = radius * radius
         for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
             cc = c + off
-            inside = True
-            for d in ti.static(range(self.dim)):
-                if cc[d] < 0 or cc[d] >= self.grid_shape[d]:
-                    inside = False
-            if inside:
+            if self._in_grid(cc):
                 lin = self.linear(cc)
                 k0 = self.cell_start[lin]
                 self._scan_range(i, xi, radius2, k0, k0 + self.cell_moving[lin], task, acc)

@@ -130,7 +130,7 @@ class Thermal:
     def _heat_task(self, i, j, xij, r2, acc: ti.template()):
         """One pair's term of eq. (24), of the SPH temperature gradient, and of solid contact."""
         h = self.f.pair_h(i, j)
-        if r2 < 4.0 * h * h and r2 > 1e-12 * h * h:
+        if self._in_support(r2, h):
             r = ti.sqrt(r2)
             dw = dwdr_cubic(r, h, self.dim)
             kind_j = self.f.props.kind[j]
@@ -227,18 +227,18 @@ class Thermal:
         return self._lists.ready
 
     @ti.func
-    def _in_support(self, i, j, r2):
-        h = self.f.pair_h(i, j)
-        return r2 < 4.0 * h * h and r2 > 1e-12 * h * h        # as _heat_task
+    def _in_support(self, r2, h):
+        """The pairs eq. (24) sums (and the lists keep): inside the support, not coincident."""
+        return r2 < 4.0 * h * h and r2 > 1e-12 * h * h
 
     @ti.func
     def _count_task(self, i, j, xij, r2, acc: ti.template()):
-        if self._in_support(i, j, r2):
+        if self._in_support(r2, self.f.pair_h(i, j)):
             acc[0] += 1
 
     @ti.func
     def _fill_task(self, i, j, xij, r2, acc: ti.template()):
-        if self._in_support(i, j, r2):
+        if self._in_support(r2, self.f.pair_h(i, j)):
             self._lists.j[acc[0]] = j
             self._lists.x[acc[0]] = xij
             acc[0] += 1
@@ -287,7 +287,7 @@ class Thermal:
         self.f.tally.liquid_left[None] = 0
         for i in range(n):
             kind = self.f.props.kind[i]
-            if kind < VENTED and (kind != WALL or ti.static(self.sw.mould_thermal)):
+            if self._conducts(kind):
                 m = self.f.props.material[i]
                 wall_i = 1 if kind == WALL else 0
                 acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
@@ -304,7 +304,7 @@ class Thermal:
                 self.f.work.solid_nbrs[i] = acc.solid
         for i in range(n):
             kind = self.f.props.kind[i]
-            if kind < VENTED and (kind != WALL or ti.static(self.sw.mould_thermal)):
+            if self._conducts(kind):
                 m = self.f.props.material[i]
                 dH = self.f.work.dH[i]
                 H = self.f.state.H[i] + dt * dH
