@@ -27,7 +27,7 @@ from .analysis.defect_watch import DefectWatch
 from .analysis.numerics import ViscosityWatch
 from .case import Case
 from .errors import TaichiCastError
-from .kinds import VENTED
+from .kinds import VENTED, WALL
 from .reports import Reports
 from .setup.layout import build_layout
 from .setup.resolve import Switches, check_resources, prepare, resolve
@@ -99,7 +99,8 @@ class Simulation(Reports):
         self.grid = NeighbourGrid(dim, f.state.x, f.props.kind,
                                   np.asarray(case.domain.lower) - margin,
                                   np.asarray(case.domain.upper) + margin, res.cell_size, self.n,
-                                  deterministic=(arch == "cpu"), retired_from=VENTED)
+                                  deterministic=(arch == "cpu"), retired_from=VENTED,
+                                  mould_code=WALL)
         self.thermal = Thermal(f, self.grid, res, sw, case)
         self.inflow = Inflow(f, layout, self.thermal)
         self.exits = Exits(f, layout, res, sw, case)
@@ -165,8 +166,7 @@ class Simulation(Reports):
             if self.sw.extrapolated_walls:
                 self.boundary.wall_pressure(n)                  # P4 walls (Adami et al. 2012)
             self.flow.rates(n)                                  # P5 eqs. (16)-(17)
-            if self.thermal.due(clock.flow_steps):
-                self.thermal.conduct(n)                         # P6 eq. (24) since the last pass
+            self.thermal.flow_pass(n, clock.flow_steps)         # P6 eq. (24), on its cadence
             if self.fronts.due(clock.flow_steps):
                 self.fronts.check(n)                            # P7 fronts meeting (cold shuts)
             euler = int(clock.flow_steps % VERLET_EULER_EVERY == 0)

@@ -25,17 +25,21 @@ class Probe:
         acc[2] += ti.cast(j, ti.f64) * ti.cast(j, ti.f64)
 
     def probe(self, n, radius):
-        self._probe(n, radius, False)
+        self._probe(n, radius, "all")
 
     def probe_moving(self, n, radius):
-        self._probe(n, radius, True)
+        self._probe(n, radius, "moving")
 
     @ti.kernel
-    def _probe(self, n: ti.i32, radius: ti.f32, moving_only: ti.template()):
+    def _probe(self, n: ti.i32, radius: ti.f32, which: ti.template()):
         for i in range(n):
             acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
-            if ti.static(moving_only):
+            if ti.static(which == "moving"):
                 self.grid.for_each_moving_neighbour(i, radius, self.task, acc)
+            elif ti.static(which == "melt"):
+                self.grid.for_each_melt_neighbour(i, radius, self.task, acc)
+            elif ti.static(which == "mould"):
+                self.grid.for_each_mould_neighbour(i, radius, self.task, acc)
             else:
                 self.grid.for_each_neighbour(i, radius, self.task, acc)
             self.count[i] = ti.cast(acc[0], ti.i32)
@@ -113,6 +117,44 @@ def test_moving_neighbours_are_the_moving_ones(dim, deterministic):
     np.testing.assert_array_equal(p.count.to_numpy(), adj.sum(1))
     np.testing.assert_array_equal(p.idsum.to_numpy(), (adj * np.arange(n)).sum(1))
     assert adj.sum(1).mean() > 2
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_each_class_scan_finds_exactly_its_class(deterministic):
+    """Liquid (code 0), other melt (frozen 2, inlet 3) and mould (1) in one grid: each cell holds
+    them in that order, and the liquid-only, melt-only and mould-only scans find exactly their
+    class's neighbours; melt_near flags the cells around any melt."""
+    rng = np.random.default_rng(11)
+    lower, upper, cell = np.zeros(3), np.array([1.0, 0.7, 0.5]), 0.1
+    n = 2500
+    pts = rng.uniform(lower, upper, size=(n, 3)).astype(np.float32).astype(np.float64)
+    fixed = rng.choice([0, 1, 2, 3], size=n, p=[0.1, 0.7, 0.15, 0.05]).astype(np.int32)
+    radius = 0.0937
+    p = Probe(3, pts, lower, upper, cell, deterministic)
+    p.fixed.from_numpy(fixed)
+    p.grid.build(n)
+    order = p.grid.sorted_index.to_numpy()
+    cells = p.grid.particle_cell.to_numpy()[order]
+    rank = np.array([0, 2, 1, 1])[fixed[order]]             # liquid, other melt, mould
+    assert np.all(np.diff(cells * 3 + rank) >= 0)
+    _, _, _, d2 = brute_force(pts, radius)
+    near = (d2 < radius * radius) & ~np.eye(n, dtype=bool)
+    for which, wanted in (("moving", fixed == 0), ("melt", fixed != 1), ("mould", fixed == 1)):
+        adj = near & wanted[None, :]
+        p._probe(n, radius, which)
+        np.testing.assert_array_equal(p.count.to_numpy(), adj.sum(1), err_msg=which)
+        np.testing.assert_array_equal(p.idsum.to_numpy(), (adj * np.arange(n)).sum(1))
+
+    @ti.kernel
+    def melt_near(out: ti.types.ndarray()):
+        for i in range(n):
+            out[i] = p.grid.melt_near(i)
+    got = np.zeros(n, np.int32)
+    melt_near(got)
+    c = np.floor(pts.astype(np.float32) / cell).astype(int)
+    melt = c[fixed != 1]
+    want = (np.abs(c[:, None, :] - melt[None, :, :]).max(-1) <= 1).any(1)
+    np.testing.assert_array_equal(got, want.astype(np.int32))
 
 
 def test_escaped_particles_are_counted_not_lost():

@@ -29,6 +29,13 @@ KD_EXPONENT = 2.5 * KD_PACKING
 # that stays mobile until nearly solid) flows with the viscosity of this fraction, 1585 mu_l
 KD_FS_CAP = 0.99 * KD_PACKING
 HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
+# mould-mould conduction at least every 5 conduction passes in the flow stage (solver/thermal.py):
+# in 5 passes of a pour (50 flow steps, 1 ms in gravity_plate) heat diffuses 0.08 mm into an H13
+# die, a twenty-fifth of a spacing. Measured (2D, 1 mm, A356 at 700 C on H13 at 20 C in perfect
+# contact, 0.3 s): every 10 passes moves the melt's mean temperature by 0.12 K of a 93 K drop and
+# the die's surface by 1.2 K of 400; a melt freezing on a plate (tests/test_thermal.py) stops at
+# the same place every 1, 2 and 5 passes, and at another (50 mm short) every 10
+MOULD_PASSES_MAX = 5
 TOUCH_RADIUS = 1.5     # in dx: a melt particle this close to solid is attached to it
 
 
@@ -85,6 +92,7 @@ class Resolved:
     dt_visc: float = 1e30              # viscous limit 0.125 h^2 / nu_max (Morris et al. 1997)
     dt_heat: float = 1e30              # diffusion limit of every material
     heat_every: int = 1                # flow steps per conduction pass
+    mould_passes: int = 1              # conduction passes per mould-mould pass (flow stage)
     interface_C: float = 0.0           # C of the contact resistance (interface_constant)
     interface_htc: float = 0.0         # metal/mould h_c, W/m^2/K (0: perfect contact)
     interface_htc_source: str = ""     # given, or the default's source
@@ -207,6 +215,11 @@ def resolve_materials(case: Case, res: Resolved):
     res.dt_cfl_c = case.sph.cfl * res.h0
     dt_flow_max = min(res.dt_cfl_c / res.sound_speed, res.dt_visc)
     res.heat_every = max(1, min(HEAT_EVERY_MAX, int(res.dt_heat // dt_flow_max)))
+    if res.mould_thermal and laws[-1].k_max > 0:
+        # the mould's pairs among themselves on the mould's own diffusion limit (thermal.py)
+        dt_mould = case.thermal.diffusion_number * rho_th[-1] * laws[-1].c_min * h2 / laws[-1].k_max
+        res.mould_passes = max(1, min(MOULD_PASSES_MAX,
+                                      int(dt_mould // (res.heat_every * dt_flow_max))))
     res.materials = MaterialTable(
         names=[m.name for m in mats] + ["wall"], rho0=rho0, mu=mu, mu_art=mu_art,
         B=res.sound_speed ** 2 * rho0 / GAMMA, laws=laws, rho_th=rho_th,            # eq. (22)

@@ -56,7 +56,9 @@ class Boundary:
                     if acc[1] > 0.0:
                         p = ti.max(acc[0] / acc[1], 0.0)
                 m = self.f.props.material[i]
-                rho = self.f.mat.rho0[m] * ti.pow(p / self.f.mat.B[m] + 1.0, 1.0 / GAMMA)  # eq. (21)
+                rho = self.f.mat.rho0[m]
+                if p > 0.0:               # (most of the mould, with no liquid near, at rest)
+                    rho *= ti.pow(p / self.f.mat.B[m] + 1.0, 1.0 / GAMMA)          # eq. (21)
                 self.f.state.rho[i] = rho
                 self.f.work.p[i] = p
                 self.f.work.p_rho2[i] = p / (rho * rho)

@@ -122,7 +122,8 @@ class ParticleFields:
                                         gradient=ti.f32, t_cold_shut=ti.f32)
         self.work_t = ti.types.struct(a=vec, drho=ti.f32, a_diss=vec, drho_diss=ti.f32, p=ti.f32,
                                       p_rho2=ti.f32, h=ti.f32, rho_sum=ti.f32, mu=ti.f32,
-                                      k=ti.f32, dH=ti.f32, gradT=vec, solid_nbrs=ti.i32,
+                                      k=ti.f32, dH=ti.f32, dH_mould=ti.f32, gradT=vec,
+                                      solid_nbrs=ti.i32,
                                       normal=vec, shepard=ti.f32, mu_t=ti.f32)
         # the fields with f64 members, in a tree of their own (module docstring)
         wide = ti.FieldsBuilder()
@@ -146,7 +147,10 @@ class ParticleFields:
             cs=ti.f64, cl=ti.f64, Ts=ti.f64, Tl=ti.f64, Hs=ti.f64, Hl=ti.f64,
             rho0=ti.f32, mu=ti.f32, mu_art=ti.f32, B=ti.f32,
             ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32), (n_mat,))
-        self.clock = wide_field(aligned_struct(t=ti.f64, dt=ti.f64, t_heat=ti.f64), ())
+        # t_heat: the last conduction pass; t_heat_mould: the last that took the mould's pairs
+        # among themselves (solver/thermal.py)
+        self.clock = wide_field(aligned_struct(t=ti.f64, dt=ti.f64, t_heat=ti.f64,
+                                               t_heat_mould=ti.f64), ())
         self.health = wide_field(aligned_struct(
             dt_free_min=ti.f64,                         # smallest dt before frame clamping
             nan_count=ti.i32, escaped=ti.i32, escaped_example=ti.i32, rho_dev=ti.f32,
@@ -233,6 +237,7 @@ class ParticleFields:
         self.health.dt_free_min[None] = 1e30
         self.clock.t[None] = 0.0
         self.clock.t_heat[None] = 0.0
+        self.clock.t_heat_mould[None] = 0.0
         return mass
 
     def read(self, na: int) -> dict:

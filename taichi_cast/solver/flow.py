@@ -185,9 +185,12 @@ class Flow:
                 if take_summed and self.f.props.kind[i] == FLUID:
                     rho = self.f.work.rho_sum[i]
                     self.f.state.rho[i] = rho
-            p = self.tait_pressure(rho, m)
-            self.f.work.p[i] = p
-            self.f.work.p_rho2[i] = p / (rho * rho)
+            # extrapolated walls (and frozen melt, the inlet buffer) take p from the liquid in
+            # the next pass (boundary.py)
+            if ti.static(not self.sw.extrapolated_walls) or self.f.props.kind[i] == FLUID:
+                p = self.tait_pressure(rho, m)
+                self.f.work.p[i] = p
+                self.f.work.p_rho2[i] = p / (rho * rho)
             mu = self.f.mat.mu[m]
             if ti.static(self.sw.solidifying):
                 if self.f.props.kind[i] != WALL:
@@ -287,35 +290,36 @@ class Flow:
         self.f.health.v_max[None] = 0.0
         for i in range(n):
             kind_i = self.f.props.kind[i]
-            m = self.f.props.material[i]
-            zero = ti.Vector.zero(ti.f32, self.dim)
-            rho0 = self.f.mat.rho0[m]
-            acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0,
-                                  v=self.f.state.v[i], rho=self.f.state.rho[i],
-                                  p_rho2=self.f.work.p_rho2[i], mu=self.f.work.mu[i],
-                                  rho0=rho0, wall_scale=rho0 / self.f.mat.rho0[self.wall_material],
-                                  kind=kind_i, material=m)
             # a wall particle's density changes only through liquid near it, and only dynamic
             # boundary particles need that change (extrapolated walls take it from the boundary)
             scan = kind_i == FLUID
             if ti.static(not self.sw.extrapolated_walls):
                 if not scan:
                     scan = self.grid.moving_near(i) > 0
-            if scan:
+            zero = ti.Vector.zero(ti.f32, self.dim)
+            a, a_diss, drho, drho_diss = zero, zero, 0.0, 0.0
+            if scan:                # (the rest, most of the mould, only has its rates zeroed)
+                m = self.f.props.material[i]
+                rho0 = self.f.mat.rho0[m]
+                acc = self.pair_acc_t(a=zero, drho=0.0, a_diss=zero, drho_diss=0.0,
+                                      v=self.f.state.v[i], rho=self.f.state.rho[i],
+                                      p_rho2=self.f.work.p_rho2[i], mu=self.f.work.mu[i],
+                                      rho0=rho0,
+                                      wall_scale=rho0 / self.f.mat.rho0[self.wall_material],
+                                      kind=kind_i, material=m)
                 self.grid.for_each_neighbour(i, self.max_support, self._rates_task, acc)
-            a = ti.Vector.zero(ti.f32, self.dim)
-            a_diss = ti.Vector.zero(ti.f32, self.dim)
-            if kind_i == FLUID:
-                a = acc.a + self.gravity                                # F_i of eq. (17)
-                a_diss = acc.a_diss
-                ti.atomic_max(self.f.health.a_max[None], (a + a_diss).norm())
-                ti.atomic_max(self.f.health.v_max[None], acc.v.norm())
-                if ti.static(self.sw.sps):
-                    self.f.state.strain[i] = self.strain_rate(acc.grad_v)
+                drho, drho_diss = acc.drho, acc.drho_diss
+                if kind_i == FLUID:
+                    a = acc.a + self.gravity                            # F_i of eq. (17)
+                    a_diss = acc.a_diss
+                    ti.atomic_max(self.f.health.a_max[None], (a + a_diss).norm())
+                    ti.atomic_max(self.f.health.v_max[None], acc.v.norm())
+                    if ti.static(self.sw.sps):
+                        self.f.state.strain[i] = self.strain_rate(acc.grad_v)
             self.f.work.a[i] = a
             self.f.work.a_diss[i] = a_diss
-            self.f.work.drho[i] = acc.drho
-            self.f.work.drho_diss[i] = acc.drho_diss
+            self.f.work.drho[i] = drho
+            self.f.work.drho_diss[i] = drho_diss
 
     @ti.func
     def time_step(self, t_target):
@@ -356,53 +360,57 @@ class Flow:
         self.f.clock.dt[None] = dt
         self.f.clock.t[None] += dt
         for i in range(n):
-            dtf = ti.cast(self.f.clock.dt[None], ti.f32)
-            # Verlet: from level n-1 with 2 dt, or (every few steps) an Euler step from level n
-            base_dt = 2.0 * dtf
-            if euler:
-                base_dt = dtf
             kind = self.f.props.kind[i]
-            rho = self.f.state.rho[i]
-            # conservative rates from level n, dissipative ones lagged (level n-1) on Verlet steps
-            drho_diss = self.f.work.drho_diss[i]
-            drho_diss_base = self.f.state.drho_diss_prev[i] if not euler else drho_diss
-            rho_base = self.f.state.rho_prev[i] if not euler else rho
-            drho = self.f.work.drho[i] + drho_diss_base
-            rho_new = rho
-            if kind == FLUID:
-                if ti.static(self.sw.density_mode == 0):
-                    rho_new = rho_base + base_dt * drho                          # eq. (16)
-            elif ti.static(not self.sw.extrapolated_walls):
-                # walls and frozen melt as dynamic boundary particles
-                rho_new = ti.max(rho_base + base_dt * drho,
-                                 self.f.mat.rho0[self.f.props.material[i]])
-            self.f.state.rho_prev[i] = rho
-            self.f.state.rho[i] = rho_new
-            self.f.state.drho_diss_prev[i] = drho_diss
-            if ti.static(self.sw.has_inlet):
-                if kind == INLET:
-                    self.inflow.move_buffer(i, dtf)
-            if kind == FLUID:
-                v = self.f.state.v[i]
-                a_diss = self.f.work.a_diss[i]
-                a_diss_base = self.f.state.a_diss_prev[i] if not euler else a_diss
-                v_base = self.f.state.v_prev[i] if not euler else v
-                v_new = v_base + base_dt * (self.f.work.a[i] + a_diss_base)
-                # the step's displacement in f32, added to the f64 position (fields.py)
-                dx = dtf * v + 0.5 * dtf * dtf * (self.f.work.a[i] + a_diss)
-                x = self.f.state.x[i] + ti.cast(dx, ti.f64)
-                self.f.state.v_prev[i] = v
-                self.f.state.v[i] = v_new
-                self.f.state.a_diss_prev[i] = a_diss
-                self.f.state.x[i] = x
-                if self.non_finite(x, v_new, rho_new):
-                    ti.atomic_add(self.f.health.nan_count[None], 1)
-                else:
-                    gone = self.exits.leave(i, x, v_new)
-                    if ti.static(self.sw.density_mode != 1) and gone == 0:
-                        ti.atomic_max(self.f.health.rho_dev[None],
-                                      ti.abs(rho_new / self.f.mat.rho0[self.f.props.material[i]]
-                                             - 1.0))
+            # extrapolated walls keep their place and take their density from the liquid
+            # (boundary.py): nothing to integrate
+            if ti.static(not self.sw.extrapolated_walls) or kind != WALL:
+                dtf = ti.cast(self.f.clock.dt[None], ti.f32)
+                # Verlet: from level n-1 with 2 dt, or (every few steps) an Euler step from level n
+                base_dt = 2.0 * dtf
+                if euler:
+                    base_dt = dtf
+                rho = self.f.state.rho[i]
+                # conservative rates from level n, dissipative ones lagged (level n-1) on
+                # Verlet steps
+                drho_diss = self.f.work.drho_diss[i]
+                drho_diss_base = self.f.state.drho_diss_prev[i] if not euler else drho_diss
+                rho_base = self.f.state.rho_prev[i] if not euler else rho
+                drho = self.f.work.drho[i] + drho_diss_base
+                rho_new = rho
+                if kind == FLUID:
+                    if ti.static(self.sw.density_mode == 0):
+                        rho_new = rho_base + base_dt * drho                          # eq. (16)
+                elif ti.static(not self.sw.extrapolated_walls):
+                    # walls and frozen melt as dynamic boundary particles
+                    rho_new = ti.max(rho_base + base_dt * drho,
+                                     self.f.mat.rho0[self.f.props.material[i]])
+                self.f.state.rho_prev[i] = rho
+                self.f.state.rho[i] = rho_new
+                self.f.state.drho_diss_prev[i] = drho_diss
+                if ti.static(self.sw.has_inlet):
+                    if kind == INLET:
+                        self.inflow.move_buffer(i, dtf)
+                if kind == FLUID:
+                    v = self.f.state.v[i]
+                    a_diss = self.f.work.a_diss[i]
+                    a_diss_base = self.f.state.a_diss_prev[i] if not euler else a_diss
+                    v_base = self.f.state.v_prev[i] if not euler else v
+                    v_new = v_base + base_dt * (self.f.work.a[i] + a_diss_base)
+                    # the step's displacement in f32, added to the f64 position (fields.py)
+                    dx = dtf * v + 0.5 * dtf * dtf * (self.f.work.a[i] + a_diss)
+                    x = self.f.state.x[i] + ti.cast(dx, ti.f64)
+                    self.f.state.v_prev[i] = v
+                    self.f.state.v[i] = v_new
+                    self.f.state.a_diss_prev[i] = a_diss
+                    self.f.state.x[i] = x
+                    if self.non_finite(x, v_new, rho_new):
+                        ti.atomic_add(self.f.health.nan_count[None], 1)
+                    else:
+                        gone = self.exits.leave(i, x, v_new)
+                        if ti.static(self.sw.density_mode != 1) and gone == 0:
+                            rho0_i = self.f.mat.rho0[self.f.props.material[i]]
+                            ti.atomic_max(self.f.health.rho_dev[None],
+                                          ti.abs(rho_new / rho0_i - 1.0))
 
     @ti.kernel
     def zero_velocities(self, n: ti.i32) -> ti.f64:

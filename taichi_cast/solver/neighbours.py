@@ -7,11 +7,14 @@ the 3^d cells around it. Each build:
 1. bins every particle (cell index per particle, particles per cell by atomic counts),
 2. takes an exclusive prefix sum of the counts (a blocked two-level scan written in Taichi, because
    `ti.algorithms.PrefixSumExecutor` runs only on CUDA/Vulkan),
-3. scatters particle indices into cell order (a stable counting sort), the moving particles of
-   each cell first and its fixed ones (walls) after them, so a scan that wants only the liquid
-   (the walls' extrapolated pressure) reads each cell's first `cell_moving` slots and never
-   touches the mould (issue 17: that pass read some 475 candidates per wall particle, nearly all
-   of them wall, and took 47 % of a 3D pour's step).
+3. scatters particle indices into cell order (a stable counting sort) in three classes per cell:
+   the moving particles (the liquid) first, then the other fixed ones that are not mould (frozen
+   melt, the inlet buffer), then the mould (code `mould_code`). A scan that wants only the liquid
+   (the walls' extrapolated pressure) reads each cell's first `cell_moving` slots, one that wants
+   only melt (the mould's side of melt-mould conduction) its first `cell_melt`, one that wants
+   only mould (mould-mould conduction) the rest, and none of them touches what it does not want
+   (issue 17: the walls' pressure read some 475 candidates per wall particle, nearly all of them
+   wall, and took 47 % of a 3D pour's step).
 
 There is no per-cell capacity: a cell holds as many particles as land in it. Cells are numbered
 x-fastest, so the three cells (ix-1..ix+1) of one (iy, iz) row are contiguous in the sorted order and
@@ -44,16 +47,18 @@ SCAN_BLOCK = 1024
 @ti.data_oriented
 class NeighbourGrid:
     def __init__(self, dim: int, positions, fixed, lower, upper, cell_size: float,
-                 capacity: int, deterministic: bool, retired_from: int = 0):
+                 capacity: int, deterministic: bool, retired_from: int = 0, mould_code: int = 1):
         """positions: vector field of particle positions (any float type; the grid keeps its own
         f32 copy relative to `lower`, see the module docstring); fixed: i32 field, 0 for
-        particles that move (fluid), nonzero for fixed ones (walls). Cells count their moving
-        particles so a fixed particle with no moving particle near can skip its scan. With
-        retired_from > 0, a particle whose `fixed` code is at least that value has left the
-        simulation (through an outlet): it goes into one extra bin after every real cell, so the
-        sorted order puts it last and no neighbour scan ever meets it."""
+        particles that move (fluid), nonzero for fixed ones, `mould_code` for the mould (walls).
+        Cells count their moving and their non-mould particles so a particle with no liquid (or
+        no melt) near can skip its scan. With retired_from > 0, a particle whose `fixed` code is
+        at least that value has left the simulation (through an outlet): it goes into one extra
+        bin after every real cell, so the sorted order puts it last and no neighbour scan ever
+        meets it."""
         self.x = positions
         self.fixed = fixed
+        self.mould_code = int(mould_code)
         self.dim = dim
         self.cell_size = float(cell_size)
         self.lower = np.asarray(lower, dtype=np.float64)
@@ -70,12 +75,16 @@ class NeighbourGrid:
         self.grid_lower = ti.Vector(list(self.lower), dt=ti.f64)
         self.grid_shape = ti.Vector(list(self.shape), dt=ti.i32)
         self.cell_count = ti.field(ti.i32, shape=self.num_bins)
-        self.cell_moving = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_moving = ti.field(ti.i32, shape=self.num_bins)     # the liquid's slots
+        self.cell_melt = ti.field(ti.i32, shape=self.num_bins)       # + frozen melt and inlet
         self.cell_start = ti.field(ti.i32, shape=self.num_bins + 1)
-        self.cell_fixed_cursor = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_other_cursor = ti.field(ti.i32, shape=self.num_bins)
+        self.cell_mould_cursor = ti.field(ti.i32, shape=self.num_bins)
         self.cell_near_moving = ti.field(ti.i32, shape=self.num_bins)   # 1: moving within 3^d
+        self.cell_near_melt = ti.field(ti.i32, shape=self.num_bins)     # 1: melt within 3^d
         self.block_sum = ti.field(ti.i32, shape=self.num_blocks)
-        self.particle_cell = ti.field(ti.i32, shape=capacity)
+        self.particle_cell = ti.field(ti.i32, shape=capacity)   # at the last build / reorder
+        self.cell_tmp = ti.field(ti.i32, shape=capacity)
         self.sorted_index = ti.field(ti.i32, shape=capacity)  # sorted slot -> particle index
         self.local = ti.Vector.field(dim, ti.f32, shape=capacity)  # positions - lower, f32
         self.escaped = ti.field(ti.i32, shape=())
@@ -83,7 +92,7 @@ class NeighbourGrid:
 
     @staticmethod
     def memory_bytes(num_cells: int, capacity: int, dim: int = 3) -> int:
-        return 4 * (5 * num_cells + (2 + dim) * capacity)
+        return 4 * (8 * num_cells + (3 + dim) * capacity)
 
     # ---------------------------------------------------------------- binning
     @ti.func
@@ -116,6 +125,7 @@ class NeighbourGrid:
         for c in range(self.num_bins):
             self.cell_count[c] = 0
             self.cell_moving[c] = 0
+            self.cell_melt[c] = 0
         self.escaped[None] = 0
         self.escaped_example[None] = -1
         for i in range(n):
@@ -138,6 +148,8 @@ class NeighbourGrid:
                 lin = self.linear(c)
                 if self._is_moving(i):
                     ti.atomic_add(self.cell_moving[lin], 1)
+                if not self._is_mould(i):
+                    ti.atomic_add(self.cell_melt[lin], 1)
             self.particle_cell[i] = lin
             ti.atomic_add(self.cell_count[lin], 1)
 
@@ -161,11 +173,13 @@ class NeighbourGrid:
                 s += t
             self.cell_start[self.num_bins] = s
         # level 3: add the block offsets; cell_count becomes the scatter's cursor of the moving
-        # particles, cell_fixed_cursor that of the fixed ones (after the moving)
+        # particles, the other two those of the other melt (after the moving) and of the mould
+        # (after all melt)
         for k in range(self.num_bins):
             self.cell_start[k] += self.block_sum[k // SCAN_BLOCK]
             self.cell_count[k] = 0
-            self.cell_fixed_cursor[k] = 0
+            self.cell_other_cursor[k] = 0
+            self.cell_mould_cursor[k] = 0
 
     @ti.func
     def _is_moving(self, i):
@@ -173,48 +187,74 @@ class NeighbourGrid:
         particle's code is never 0)."""
         return self.fixed[i] == 0
 
+    @ti.func
+    def _is_mould(self, i):
+        """A mould particle: last in its cell, after every melt particle."""
+        return self.fixed[i] == self.mould_code
+
+    @ti.func
+    def _slot_in_cell(self, i, c, cursor_moving, cursor_other, cursor_mould):
+        """Particle i's slot in cell c: its class's place (moving | other melt | mould) plus the
+        class cursor handed in (what the scatter counted of that class before it)."""
+        slot = self.cell_start[c] + cursor_moving
+        if self._is_mould(i):
+            slot = self.cell_start[c] + self.cell_melt[c] + cursor_mould
+        elif not self._is_moving(i):
+            slot = self.cell_start[c] + self.cell_moving[c] + cursor_other
+        return slot
+
     @ti.kernel
     def _scatter_serial(self, n: ti.i32):
         ti.loop_config(serialize=True)
         for i in range(n):
             c = self.particle_cell[i]
-            slot = self.cell_start[c]
-            if self._is_moving(i):
-                slot += self.cell_count[c]
+            self.sorted_index[self._slot_in_cell(i, c, self.cell_count[c],
+                                                 self.cell_other_cursor[c],
+                                                 self.cell_mould_cursor[c])] = i
+            if self._is_mould(i):
+                self.cell_mould_cursor[c] += 1
+            elif self._is_moving(i):
                 self.cell_count[c] += 1
             else:
-                slot += self.cell_moving[c] + self.cell_fixed_cursor[c]
-                self.cell_fixed_cursor[c] += 1
-            self.sorted_index[slot] = i
+                self.cell_other_cursor[c] += 1
 
     @ti.kernel
     def _scatter_atomic(self, n: ti.i32):
         for i in range(n):
             c = self.particle_cell[i]
-            slot = self.cell_start[c]
-            if self._is_moving(i):
-                slot += ti.atomic_add(self.cell_count[c], 1)
+            k_moving, k_other, k_mould = 0, 0, 0
+            if self._is_mould(i):
+                k_mould = ti.atomic_add(self.cell_mould_cursor[c], 1)
+            elif self._is_moving(i):
+                k_moving = ti.atomic_add(self.cell_count[c], 1)
             else:
-                slot += self.cell_moving[c] + ti.atomic_add(self.cell_fixed_cursor[c], 1)
-            self.sorted_index[slot] = i
+                k_other = ti.atomic_add(self.cell_other_cursor[c], 1)
+            self.sorted_index[self._slot_in_cell(i, c, k_moving, k_other, k_mould)] = i
 
     @ti.kernel
-    def _dilate_moving(self):
-        """cell_near_moving: 1 in every cell with a moving particle in its 3^d block, so a fixed
-        particle learns whether liquid is near from one read instead of 3^d."""
+    def _dilate(self):
+        """cell_near_moving (cell_near_melt): 1 in every cell with a moving (a melt) particle in
+        its 3^d block, so a mould particle learns whether liquid (melt) is near from one read
+        instead of 3^d."""
         for c in range(self.num_bins):
             self.cell_near_moving[c] = 0
+            self.cell_near_melt[c] = 0
         for c in ti.grouped(ti.ndrange(*self.shape)):
-            if self.cell_moving[self.linear(c)] > 0:
+            lin = self.linear(c)
+            if self.cell_melt[lin] > 0:
+                moving = self.cell_moving[lin] > 0
                 for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):
                     cc = c + off
                     if self._in_grid(cc):
-                        self.cell_near_moving[self.linear(cc)] = 1
+                        near = self.linear(cc)
+                        self.cell_near_melt[near] = 1
+                        if moving:
+                            self.cell_near_moving[near] = 1
 
     def build(self, n: int):
         """Bin the first n particles and sort their indices by cell."""
         self._count(n)
-        self._dilate_moving()
+        self._dilate()
         self._scan()
         if self.deterministic:
             self._scatter_serial(n)
@@ -224,16 +264,25 @@ class NeighbourGrid:
     @ti.kernel
     def reset_identity(self, n: ti.i32):
         """After particle data were reordered into sorted order, slot k holds particle k (and
-        the grid's copy of the positions follows them)."""
+        the grid's copy of the positions and each particle's cell follow them)."""
+        for k in range(n):
+            i = self.sorted_index[k]
+            self.cell_tmp[k] = self.particle_cell[i]
         for k in range(n):
             self.sorted_index[k] = k
+            self.particle_cell[k] = self.cell_tmp[k]
             self.refresh(k)
 
     # ------------------------------------------------------------- neighbours
     @ti.func
     def moving_near(self, i):
         """1 if a moving particle is in the 3^d cells around particle i (at the last build)."""
-        return self.cell_near_moving[self.cell_of(i)]
+        return self.cell_near_moving[self.particle_cell[i]]
+
+    @ti.func
+    def melt_near(self, i):
+        """1 if a melt particle (anything but mould) is in the 3^d cells around particle i."""
+        return self.cell_near_melt[self.particle_cell[i]]
 
     @ti.func
     def _in_grid(self, c):
@@ -242,14 +291,6 @@ class NeighbourGrid:
             if c[d] < 0 or c[d] >= self.grid_shape[d]:
                 inside = False
         return inside
-
-    @ti.func
-    def cell_of(self, i):
-        """Particle i's cell at the last build (clamped into the grid)."""
-        c = self.cell_coord(self.local[i])
-        for d in ti.static(range(self.dim)):
-            c[d] = ti.max(0, ti.min(c[d], self.grid_shape[d] - 1))
-        return self.linear(c)
 
     @ti.func
     def _scan_range(self, i, xi, radius2, k0, k1, task: ti.template(), acc: ti.template()):
@@ -292,9 +333,10 @@ class NeighbourGrid:
                                              self.cell_start[row + x_hi + 1], task, acc)
 
     @ti.func
-    def for_each_moving_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
-        """As for_each_neighbour, over the moving particles (the liquid) only: each of the 3^d
-        cells' first cell_moving slots, where the build put them."""
+    def _for_each_of_class(self, i, radius, which: ti.template(), task: ti.template(),
+                           acc: ti.template()):
+        """As for_each_neighbour, over one class of each of the 3^d cells' slots (the build's
+        order): which = 0 the moving particles, 1 all melt, 2 the mould."""
         xi = self.local[i]
         c = self.cell_coord(xi)
         radius2 = radius * radius
@@ -303,4 +345,26 @@ class NeighbourGrid:
             if self._in_grid(cc):
                 lin = self.linear(cc)
                 k0 = self.cell_start[lin]
-                self._scan_range(i, xi, radius2, k0, k0 + self.cell_moving[lin], task, acc)
+                k1 = self.cell_start[lin + 1]
+                if ti.static(which == 0):
+                    k1 = k0 + self.cell_moving[lin]
+                elif ti.static(which == 1):
+                    k1 = k0 + self.cell_melt[lin]
+                else:
+                    k0 += self.cell_melt[lin]
+                self._scan_range(i, xi, radius2, k0, k1, task, acc)
+
+    @ti.func
+    def for_each_moving_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
+        """As for_each_neighbour, over the moving particles (the liquid) only."""
+        self._for_each_of_class(i, radius, 0, task, acc)
+
+    @ti.func
+    def for_each_melt_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
+        """As for_each_neighbour, over the melt (liquid, frozen, inlet: all but mould) only."""
+        self._for_each_of_class(i, radius, 1, task, acc)
+
+    @ti.func
+    def for_each_mould_neighbour(self, i, radius, task: ti.template(), acc: ti.template()):
+        """As for_each_neighbour, over the mould only."""
+        self._for_each_of_class(i, radius, 2, task, acc)

@@ -20,6 +20,16 @@
   for H over the time since the last conduction pass, which runs every `heat_every` flow steps,
   the largest number (at most 10) whose accumulated time stays below the diffusion limit
   dt <= diffusion_number * rho c_p h^2 / k of every material.
+- In the flow stage the mould's pairs among themselves are summed on the mould's own cadence
+  (issue 17: they were 85 % of the pass and change slowly): every conduction pass takes the pairs
+  with melt on either side (melt-melt, melt-mould; a mould particle scans only the melt slots of
+  its cells, and only where melt is near), and every `mould_passes`-th pass, the largest number
+  (at most 10) whose time stays below the mould's own diffusion limit, also the mould-mould pairs
+  over the time since their last pass (clock.t_heat_mould), with the mould's exterior condition.
+  Each pair still enters both of its particles in the same pass, so the sum of m H stays
+  conserved; what lags is heat spreading inside the mould, by less than a tenth of a spacing.
+  A pass over all pairs (the heat-only stage, the switch to it) takes each group over its own
+  time since it last ran, so any pass brings every particle up to now.
 - A melt particle whose f_s reaches the critical solid fraction while it touches solid (a wall
   or frozen particle closer than 1.5 dx) freezes: its kind becomes FROZEN, it stops where it is
   (its velocity, whose momentum is given to the mould and counted, is zeroed; mass unchanged),
@@ -36,6 +46,10 @@ import taichi as ti
 from ..kinds import FLUID, FROZEN, VENTED, WALL
 from ..sph_kernel import dwdr_cubic
 
+# which pairs a conduction pass sums (module docstring)
+PAIRS_ALL = 0          # every pair
+PAIRS_MELT = 1         # pairs with melt on either side
+PAIRS_MOULD = 2        # mould-mould pairs
 F64_EXPONENT = 0x7FF0000000000000   # the exponent bits of an IEEE 754 double: all set, not finite
 
 
@@ -61,6 +75,7 @@ class Thermal:
         self.dt_heat = res.dt_heat
         self.interface_C = res.interface_C
         self.heat_every = res.heat_every
+        self.mould_passes = res.mould_passes
         mould = case.mould
         self.T_ext = 20.0
         self.h_ext = 0.0
@@ -72,12 +87,21 @@ class Thermal:
         self._lists = SimpleNamespace(tried=False, ready=False, pairs=0)   # build_lists
         vec = fields.vec
         # the conduction pass's per-particle carry: sums and i's own values
-        self.heat_acc_t = ti.types.struct(dH=ti.f32, grad=vec, solid=ti.i32, T=ti.f32, k=ti.f32,
-                                          wall=ti.i32)
+        # (dH: the pairs with melt; dH_mould: mould-mould pairs, over their own time)
+        self.heat_acc_t = ti.types.struct(dH=ti.f32, dH_mould=ti.f32, grad=vec, solid=ti.i32,
+                                          T=ti.f32, k=ti.f32, wall=ti.i32)
 
-    def due(self, flow_steps: int) -> bool:
-        """A conduction pass in this flow step? (every heat_every steps)"""
-        return self.sw.thermal_active and flow_steps % self.heat_every == 0
+    def flow_pass(self, n: int, flow_steps: int):
+        """Conduction in a flow step (module docstring): every heat_every steps the pairs with
+        melt, every mould_passes-th of those also the mould's among themselves."""
+        if not self.sw.thermal_active or flow_steps % self.heat_every:
+            return
+        if self.mould_passes == 1:
+            self._conduct(n, PAIRS_ALL, False)
+            return
+        self._conduct(n, PAIRS_MELT, False)
+        if (flow_steps // self.heat_every) % self.mould_passes == 0:
+            self._conduct(n, PAIRS_MOULD, False)
 
     # ------------------------------------------------------------ H(T), eq. (23)
     @ti.func
@@ -140,7 +164,11 @@ class Thermal:
             if wall_j == 0:
                 v_j = self.f.props.mass[j] / self.f.state.rho[j]
             T_j = self.f.state.T[j]
-            acc.dH += self.conduction(v_j, k_ij, acc.T, T_j, r, dw, r2)
+            term = self.conduction(v_j, k_ij, acc.T, T_j, r, dw, r2)
+            if wall_j == 1 and acc.wall == 1:
+                acc.dH_mould += term
+            else:
+                acc.dH += term
             acc.grad += (v_j * (T_j - acc.T) * dw / r) * xij
             if kind_j != FLUID and r2 < self.touch_r2:
                 acc.solid += 1
@@ -270,47 +298,71 @@ class Thermal:
 
     # ------------------------------------------------------------ passes
     def conduct(self, n: int):
-        """Eq. (24) since the last pass (below); in the heat-only stage over the neighbour
-        lists once they are built."""
-        if self.listed:
-            self._conduct(n, True)
-        else:
-            self._conduct(n, False)
+        """Eq. (24) over every pair, each group over the time since it last ran (module
+        docstring); in the heat-only stage over the neighbour lists once they are built."""
+        self._conduct(n, PAIRS_ALL, self.listed)
+
+    @ti.func
+    def _takes_part(self, i, kind, pairs: ti.template()):
+        """Particle i in a pass over `pairs`: with PAIRS_MELT every melt particle and the mould
+        with melt in its cells' block; with PAIRS_MOULD the mould."""
+        part = self._conducts(kind)
+        if ti.static(pairs == PAIRS_MELT):
+            part = part and (kind != WALL or self.grid.melt_near(i) > 0)
+        elif ti.static(pairs == PAIRS_MOULD):
+            part = part and kind == WALL
+        return part
 
     @ti.kernel
-    def _conduct(self, n: ti.i32, listed: ti.template()):
-        """Rates of eq. (24) for every particle, then forward-Euler H over the time since the last
-        pass, the exterior condition, T and f_s from H, freezing and the solidification records."""
-        dt = self.f.clock.t[None] - self.f.clock.t_heat[None]
+    def _conduct(self, n: ti.i32, pairs: ti.template(), listed: ti.template()):
+        """Rates of eq. (24) for the pairs asked for, then forward-Euler H over the time since
+        they last ran, the exterior condition (with the mould's pairs), T and f_s from H,
+        freezing and the solidification records (with the melt's)."""
         t_now = self.f.clock.t[None]
-        self.f.clock.t_heat[None] = t_now
-        self.f.tally.liquid_left[None] = 0
+        dt = t_now - self.f.clock.t_heat[None]
+        dt_mould = t_now - self.f.clock.t_heat_mould[None]
+        if ti.static(pairs != PAIRS_MOULD):
+            self.f.clock.t_heat[None] = t_now
+            self.f.tally.liquid_left[None] = 0
+        if ti.static(pairs != PAIRS_MELT):
+            self.f.clock.t_heat_mould[None] = t_now
         for i in range(n):
             kind = self.f.props.kind[i]
-            if self._conducts(kind):
+            if self._takes_part(i, kind, pairs):
                 m = self.f.props.material[i]
                 wall_i = 1 if kind == WALL else 0
-                acc = self.heat_acc_t(dH=0.0, grad=ti.Vector.zero(ti.f32, self.dim), solid=0,
-                                      T=self.f.state.T[i], k=self.f.work.k[i], wall=wall_i)
+                acc = self.heat_acc_t(dH=0.0, dH_mould=0.0, grad=ti.Vector.zero(ti.f32, self.dim),
+                                      solid=0, T=self.f.state.T[i], k=self.f.work.k[i],
+                                      wall=wall_i)
                 if ti.static(listed):
                     self._for_each_listed(i, self._heat_task, acc)
+                elif ti.static(pairs == PAIRS_MOULD):
+                    self.grid.for_each_mould_neighbour(i, self.max_support, self._heat_task, acc)
+                elif ti.static(pairs == PAIRS_MELT):
+                    if wall_i == 1:
+                        self.grid.for_each_melt_neighbour(i, self.max_support, self._heat_task,
+                                                          acc)
+                    else:
+                        self.grid.for_each_neighbour(i, self.max_support, self._heat_task, acc)
                 else:
                     self.grid.for_each_neighbour(i, self.max_support, self._heat_task, acc)
                 rho_th = self.f.state.rho[i]
                 if wall_i == 1:
                     rho_th = self.f.mat.rho_th[m]
                 self.f.work.dH[i] = acc.dH / rho_th
-                self.f.work.gradT[i] = acc.grad
-                self.f.work.solid_nbrs[i] = acc.solid
+                self.f.work.dH_mould[i] = acc.dH_mould / rho_th
+                if ti.static(pairs != PAIRS_MOULD):
+                    self.f.work.gradT[i] = acc.grad
+                    self.f.work.solid_nbrs[i] = acc.solid
         for i in range(n):
             kind = self.f.props.kind[i]
-            if self._conducts(kind):
+            if self._takes_part(i, kind, pairs):
                 m = self.f.props.material[i]
                 dH = self.f.work.dH[i]
-                H = self.f.state.H[i] + dt * dH
-                if ti.static(self.sw.exterior_mode != 0):
+                H = self.f.state.H[i] + dt * dH + dt_mould * self.f.work.dH_mould[i]
+                if ti.static(self.sw.exterior_mode != 0 and pairs != PAIRS_MELT):
                     if kind == WALL and self.f.props.exposed[i] > 0:
-                        H = self.exterior_flux(i, m, H, dt)
+                        H = self.exterior_flux(i, m, H, dt_mould)
                 self.set_phase(i, m, H)
                 if kind != WALL:
                     fs = self.f.state.fs[i]
