@@ -153,27 +153,20 @@ class Simulation(Reports):
         if self.stage == "heat":
             if not self.thermal.lists_tried:
                 self.thermal.build_lists(n)                     # H0 nothing moves: neighbours once
-            self.thermal.heat_time(target)                      # H1 dt: the diffusion limit
+            clock.t = self.thermal.heat_time(target)            # H1 dt: the diffusion limit
             self.thermal.conduct(n)                             # H2 eq. (24); T, f_s eq. (23)
         else:
             self.grid.build(n)                                  # P1 counting sort into cells
             if clock.steps % self.case.sph.sort_every == 0:
                 self._reorder(n)                                # P2 memory into cell order
-            self.flow.equation_of_state(n, 0)                   # P3 eqs. (20)-(22)
-            if self.sw.density_mode != 0:
-                self.flow.density(n)                            # P3b eqs. (18)/(19), then p
-                self.flow.equation_of_state(n, 1)
-            if self.sw.extrapolated_walls:
-                self.boundary.wall_pressure(n)                  # P4 walls (Adami et al. 2012)
-            self.flow.rates(n)                                  # P5 eqs. (16)-(17)
+            self.flow.forces(n, self.boundary)                  # P3-P5 p, walls, eqs. (16)-(22)
             self.thermal.flow_pass(n, clock.flow_steps)         # P6 eq. (24), on its cadence
             if self.fronts.due(clock.flow_steps):
                 self.fronts.check(n)                            # P7 fronts meeting (cold shuts)
             euler = int(clock.flow_steps % VERLET_EULER_EVERY == 0)
-            self.flow.integrate(n, target, euler)               # P8 time step, Verlet, exits
+            clock.t = self.flow.integrate(n, target, euler)     # P8 time step, Verlet, exits
             clock.flow_steps += 1
         clock.steps += 1
-        clock.t = self.fields.clock.t[None]
         if self.pour is not None and self.stage == "flow":    # P9 inflow
             self.n_active = self.pour.after_step(self.t, self.t - t_before, self.n_active,
                                                  self.fill.state.time is not None)
@@ -244,7 +237,7 @@ class Simulation(Reports):
     @property
     def all_solid(self) -> bool:
         return self.thermal_active and self.solidifying and \
-            int(self.fields.tally.liquid_left[None]) == 0
+            self.thermal.liquid_left == 0
 
     @property
     def finished(self) -> bool:

@@ -45,6 +45,10 @@ class Boundary:
 
     @ti.kernel
     def wall_pressure(self, n: ti.i32):
+        self.wall_pressure_pass(n)
+
+    @ti.func
+    def wall_pressure_pass(self, n):
         """Pressure and density of walls and frozen melt extrapolated from the liquid."""
         for i in range(n):
             if self.f.props.kind[i] != FLUID:

@@ -45,6 +45,7 @@ the rates of one fused neighbour pass, and the time integration.
 
 import taichi as ti
 
+from .. import runtime
 from ..kinds import FLUID, INLET, WALL
 from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
@@ -173,8 +174,48 @@ class Flow:
         return self.repulsion_D * (s4 * s4 * s4 - s4) / r2 * xij
 
     # ------------------------------------------------------------ passes
+    def forces(self, n: int, boundary):
+        """P3-P5 of a flow step:
+        P3 pressure, viscosity, smoothing length (eqs. 20-22) [P3b summation density, eqs. 18/19,
+        and the pressure again]; P4 the walls' pressure from the liquid (Adami et al. 2012);
+        P5 d rho/dt and dv/dt (eqs. 16-17).
+        In one launch: each launch costs some 0.1 ms, more than a pass over a small mould. With
+        the kernel profiler on (--profile) one launch per pass, so that each is timed apart."""
+        if not runtime.profiling():
+            self._forces(n, boundary)
+            return
+        self.equation_of_state(n, 0)
+        if self.sw.density_mode != 0:
+            self.density(n)
+            self.equation_of_state(n, 1)
+        if self.sw.extrapolated_walls:
+            boundary.wall_pressure(n)
+        self.rates(n)
+
+    @ti.kernel
+    def _forces(self, n: ti.i32, boundary: ti.template()):
+        self._equation_of_state_pass(n, 0)
+        if ti.static(self.sw.density_mode != 0):
+            self._density_pass(n)
+            self._equation_of_state_pass(n, 1)
+        if ti.static(self.sw.extrapolated_walls):
+            boundary.wall_pressure_pass(n)
+        self._rates_pass(n)
+
     @ti.kernel
     def equation_of_state(self, n: ti.i32, take_summed: ti.i32):
+        self._equation_of_state_pass(n, take_summed)
+
+    @ti.kernel
+    def density(self, n: ti.i32):
+        self._density_pass(n)
+
+    @ti.kernel
+    def rates(self, n: ti.i32):
+        self._rates_pass(n)
+
+    @ti.func
+    def _equation_of_state_pass(self, n, take_summed):
         """Pressure (eqs. 21-22), viscosity (with solidification and the eddy viscosity of the
         last strain rate) and smoothing length (eq. 20)."""
         self.f.health.nu_t_max[None] = 0.0
@@ -223,8 +264,8 @@ class Flow:
                 acc[0] += self.f.props.mass[j] * w
                 acc[1] += self.f.props.mass[j] / self.f.state.rho[j] * w
 
-    @ti.kernel
-    def density(self, n: ti.i32):
+    @ti.func
+    def _density_pass(self, n):
         """Summation density, eq. (18), or its Shepard-normalised form, eq. (19)."""
         for i in range(n):
             if self.f.props.kind[i] == FLUID:
@@ -282,8 +323,8 @@ class Flow:
                     f += self.wall_repulsion(r, r2, xij)
                 acc.a += f
 
-    @ti.kernel
-    def rates(self, n: ti.i32):
+    @ti.func
+    def _rates_pass(self, n):
         """ONE neighbour pass: d rho/dt (eq. 16, + delta-SPH) and dv/dt (eq. 17: pressure,
         Cleary viscosity, gravity, wall repulsion); the largest speed and acceleration."""
         self.f.health.a_max[None] = 0.0
@@ -353,9 +394,10 @@ class Flow:
         return bad
 
     @ti.kernel
-    def integrate(self, n: ti.i32, t_target: ti.f64, euler: ti.i32):
+    def integrate(self, n: ti.i32, t_target: ti.f64, euler: ti.i32) -> ti.f64:
         """Verlet kick-drift (module docstring) with the dissipative rates lagged; the inlet
-        buffer moves at its speed; melt that left (exits.py) is retired."""
+        buffer moves at its speed; melt that left (exits.py) is retired. Returns the new time
+        (read with the launch, not by another)."""
         dt = self.time_step(t_target)
         self.f.clock.dt[None] = dt
         self.f.clock.t[None] += dt
@@ -411,6 +453,7 @@ class Flow:
                             rho0_i = self.f.mat.rho0[self.f.props.material[i]]
                             ti.atomic_max(self.f.health.rho_dev[None],
                                           ti.abs(rho_new / rho0_i - 1.0))
+        return self.f.clock.t[None]
 
     @ti.kernel
     def zero_velocities(self, n: ti.i32) -> ti.f64:

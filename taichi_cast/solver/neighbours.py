@@ -120,8 +120,8 @@ class NeighbourGrid:
             idx = c[0] + self.grid_shape[0] * (c[1] + self.grid_shape[1] * c[2])
         return idx
 
-    @ti.kernel
-    def _count(self, n: ti.i32):
+    @ti.func
+    def _count(self, n):
         for c in range(self.num_bins):
             self.cell_count[c] = 0
             self.cell_moving[c] = 0
@@ -153,7 +153,7 @@ class NeighbourGrid:
             self.particle_cell[i] = lin
             ti.atomic_add(self.cell_count[lin], 1)
 
-    @ti.kernel
+    @ti.func
     def _scan(self):
         # level 1: exclusive scan inside each block, in parallel over blocks
         for b in range(self.num_blocks):
@@ -203,8 +203,8 @@ class NeighbourGrid:
             slot = self.cell_start[c] + self.cell_moving[c] + cursor_other
         return slot
 
-    @ti.kernel
-    def _scatter_serial(self, n: ti.i32):
+    @ti.func
+    def _scatter_serial(self, n):
         ti.loop_config(serialize=True)
         for i in range(n):
             c = self.particle_cell[i]
@@ -218,8 +218,8 @@ class NeighbourGrid:
             else:
                 self.cell_other_cursor[c] += 1
 
-    @ti.kernel
-    def _scatter_atomic(self, n: ti.i32):
+    @ti.func
+    def _scatter_atomic(self, n):
         for i in range(n):
             c = self.particle_cell[i]
             k_moving, k_other, k_mould = 0, 0, 0
@@ -231,7 +231,7 @@ class NeighbourGrid:
                 k_other = ti.atomic_add(self.cell_other_cursor[c], 1)
             self.sorted_index[self._slot_in_cell(i, c, k_moving, k_other, k_mould)] = i
 
-    @ti.kernel
+    @ti.func
     def _dilate(self):
         """cell_near_moving (cell_near_melt): 1 in every cell with a moving (a melt) particle in
         its 3^d block, so a mould particle learns whether liquid (melt) is near from one read
@@ -251,12 +251,14 @@ class NeighbourGrid:
                         if moving:
                             self.cell_near_moving[near] = 1
 
-    def build(self, n: int):
-        """Bin the first n particles and sort their indices by cell."""
+    @ti.kernel
+    def build(self, n: ti.i32):
+        """Bin the first n particles and sort their indices by cell (one launch: each launch
+        costs some 0.1 ms of Python, as much as a pass over a small mould)."""
         self._count(n)
         self._dilate()
         self._scan()
-        if self.deterministic:
+        if ti.static(self.deterministic):
             self._scatter_serial(n)
         else:
             self._scatter_atomic(n)

@@ -85,6 +85,9 @@ class Thermal:
             self.h_ext = float(mould.exterior_htc or 0.0)
             self.interface_htc = float(res.interface_htc)
         self._lists = SimpleNamespace(tried=False, ready=False, pairs=0)   # build_lists
+        # melt particles with f_s < 1 after the last pass that counted them (tally.liquid_left,
+        # handed back by that pass's launch so that 'all solid?' costs no read of its own)
+        self.liquid_left = -1
         vec = fields.vec
         # the conduction pass's per-particle carry: sums and i's own values
         # (dH: the pairs with melt; dH_mould: mould-mould pairs, over their own time)
@@ -97,9 +100,9 @@ class Thermal:
         if not self.sw.thermal_active or flow_steps % self.heat_every:
             return
         if self.mould_passes == 1:
-            self._conduct(n, PAIRS_ALL, False)
+            self.liquid_left = self._conduct(n, PAIRS_ALL, False)
             return
-        self._conduct(n, PAIRS_MELT, False)
+        self.liquid_left = self._conduct(n, PAIRS_MELT, False)
         if (flow_steps // self.heat_every) % self.mould_passes == 0:
             self._conduct(n, PAIRS_MOULD, False)
 
@@ -300,7 +303,7 @@ class Thermal:
     def conduct(self, n: int):
         """Eq. (24) over every pair, each group over the time since it last ran (module
         docstring); in the heat-only stage over the neighbour lists once they are built."""
-        self._conduct(n, PAIRS_ALL, self.listed)
+        self.liquid_left = self._conduct(n, PAIRS_ALL, self.listed)
 
     @ti.func
     def _takes_part(self, i, kind, pairs: ti.template()):
@@ -314,10 +317,11 @@ class Thermal:
         return part
 
     @ti.kernel
-    def _conduct(self, n: ti.i32, pairs: ti.template(), listed: ti.template()):
+    def _conduct(self, n: ti.i32, pairs: ti.template(), listed: ti.template()) -> ti.i32:
         """Rates of eq. (24) for the pairs asked for, then forward-Euler H over the time since
         they last ran, the exterior condition (with the mould's pairs), T and f_s from H,
-        freezing and the solidification records (with the melt's)."""
+        freezing and the solidification records (with the melt's). Returns the melt particles
+        left with f_s < 1 (counted where the melt's pairs are)."""
         t_now = self.f.clock.t[None]
         dt = t_now - self.f.clock.t_heat[None]
         dt_mould = t_now - self.f.clock.t_heat_mould[None]
@@ -377,23 +381,29 @@ class Thermal:
                             self.f.record.gradient[i] = self.f.work.gradT[i].norm()
                             self.f.record.cooling_rate[i] = ti.max(
                                 -dH / ti.cast(self.f.mat.cs[m], ti.f32), 0.0)
+        return self.f.tally.liquid_left[None]
+
+    def update_phase(self, n: int):
+        """T, f_s and k from H (at set-up)."""
+        self.liquid_left = self._update_phase(n)
 
     @ti.kernel
-    def update_phase(self, n: ti.i32):
-        """T, f_s and k from H (at set-up)."""
+    def _update_phase(self, n: ti.i32) -> ti.i32:
         self.f.tally.liquid_left[None] = 0
         for i in range(n):
             self.set_phase(i, self.f.props.material[i], self.f.state.H[i])
             kind = self.f.props.kind[i]
             if kind != WALL and kind < VENTED and self.f.state.fs[i] < 1.0:
                 ti.atomic_add(self.f.tally.liquid_left[None], 1)
+        return self.f.tally.liquid_left[None]
 
     @ti.kernel
-    def heat_time(self, t_target: ti.f64):
-        """The heat-only stage's time step: the diffusion limit."""
+    def heat_time(self, t_target: ti.f64) -> ti.f64:
+        """The heat-only stage's time step: the diffusion limit. Returns the new time."""
         dt = ti.cast(self.dt_heat, ti.f64)
         remaining = t_target - self.f.clock.t[None]
         if remaining < dt:
             dt = remaining
         self.f.clock.dt[None] = dt
         self.f.clock.t[None] += dt
+        return self.f.clock.t[None]
