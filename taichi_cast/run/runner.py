@@ -294,6 +294,8 @@ class RunRecorder:
             "resolved": {"h0": res.h0, "support_radius": res.support,
                          "sound_speed": res.sound_speed, "wall_layers": res.wall_layers,
                          "thermal_active": sim.thermal_active, "heat_every": sim.heat_every,
+                         # conduction passes per pass of the mould's pairs among themselves
+                         "mould_passes": res.mould_passes,
                          "diffusion_dt": sim.dt_heat if sim.thermal_active else None,
                          "interface_constant": sim.interface_C,
                          "interface_htc": res.interface_htc or "perfect",
