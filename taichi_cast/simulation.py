@@ -104,7 +104,8 @@ class Simulation(Reports):
         self.thermal = Thermal(f, self.grid, res, sw, case)
         self.inflow = Inflow(f, layout, self.thermal)
         self.exits = Exits(f, layout, res, sw, case)
-        self.flow = Flow(f, self.grid, self.exits, self.inflow, res, sw)
+        self.flow = Flow(f, self.grid, self.exits, self.inflow, res, sw,
+                         launch_by_pass=runtime.profiling())
         self.boundary = Boundary(f, self.grid, res)
         self.fronts = Fronts(f, self.grid, res, sw, case)
         self.fill = Fill(f, layout, res, case)

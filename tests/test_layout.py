@@ -43,11 +43,16 @@ def _imports(path: Path, top_level_only: bool) -> set[str]:
 MODULES = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
 
 
+def _within(module: str, packages) -> bool:
+    """module is one of packages or inside one (taichi_cast.runtime is not in taichi_cast.run)."""
+    return any(module == p or module.startswith(p + ".") for p in packages)
+
+
 def test_solver_imports_no_later_stage():
     later = ("taichi_cast.analysis", "taichi_cast.run", "taichi_cast.post",
              "taichi_cast.simulation", "taichi_cast.reports", "taichi_cast.cli",
              "taichi_cast.viewer")
-    bad = {name: sorted(m for m in _imports(path, top_level_only=False) if m.startswith(later))
+    bad = {name: sorted(m for m in _imports(path, top_level_only=False) if _within(m, later))
            for name, path in MODULES.items() if name.startswith("taichi_cast.solver")}
     assert not {k: v for k, v in bad.items() if v}, bad
 
@@ -65,7 +70,7 @@ def test_earlier_stages_import_no_later_one():
     for name, path in MODULES.items():
         for stage, forbidden in rules.items():
             if name == stage or name.startswith(stage + "."):
-                hits = [m for m in _imports(path, False) if m.startswith(forbidden)]
+                hits = [m for m in _imports(path, False) if _within(m, forbidden)]
                 if hits:
                     bad[name] = hits
     assert not bad, bad

@@ -45,7 +45,6 @@ the rates of one fused neighbour pass, and the time integration.
 
 import taichi as ti
 
-from .. import runtime
 from ..kinds import FLUID, INLET, WALL
 from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
@@ -63,12 +62,15 @@ def not_finite32(value):
 
 @ti.data_oriented
 class Flow:
-    def __init__(self, fields, grid, exits, inflow, res, switches):
+    def __init__(self, fields, grid, exits, inflow, res, switches, launch_by_pass=False):
+        """launch_by_pass: the force passes one launch each (forces(): for the kernel
+        profiler), not fused into one."""
         self.f = fields
         self.grid = grid
         self.exits = exits
         self.inflow = inflow
         self.sw = switches
+        self.launch_by_pass = bool(launch_by_pass)
         self.dim = fields.dim
         self.h0 = float(res.h0)
         self.xi = float(res.xi)
@@ -181,7 +183,7 @@ class Flow:
         P5 d rho/dt and dv/dt (eqs. 16-17).
         In one launch: each launch costs some 0.1 ms, more than a pass over a small mould. With
         the kernel profiler on (--profile) one launch per pass, so that each is timed apart."""
-        if not runtime.profiling():
+        if not self.launch_by_pass:
             self._forces(n, boundary)
             return
         self.equation_of_state(n, 0)
