@@ -23,7 +23,8 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 ARCH=${ARCH:-cuda}
-OUT=${OUT:-gpu_check}
+OUT=${OUT:-gpu_check}             # what comes back: summary.json and log.txt (the tool returns 8 files)
+W=$(mktemp -d)                    # everything else
 mkdir -p "$OUT"
 if [ "${SMALL:-0}" = 1 ]; then N1=4000; N2=8000; END=0.002; RP=20000; STEPS=5; else
   N1=100000; N2=1000000; END=0.12; RP=200000; STEPS=100; fi
@@ -37,21 +38,23 @@ else
 fi
 export PYTHONUNBUFFERED=1
 tc() { "$PY" -m taichi_cast.cli "$@"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$W/gpu.txt" 2>&1
 for n in $N1 $N2; do
   tc bench --arch "$ARCH" --particles $n --support-ratio 2 --steps $STEPS --json \
-    > "$OUT/bench_${ARCH}_$n.json" 2> "$OUT/bench_${ARCH}_$n.log"
+    > "$W/bench_${ARCH}_$n.json" 2> "$W/bench_${ARCH}_$n.log"
 done
 tc bench --arch cpu --particles $N1 --support-ratio 2 --steps $STEPS --json \
-  > "$OUT/bench_cpu_$N1.json" 2> "$OUT/bench_cpu_$N1.log"
+  > "$W/bench_cpu_$N1.json" 2> "$W/bench_cpu_$N1.log"
 tc run moulds/gravity_plate.toml --arch "$ARCH" --end-time $END --no-render --quiet \
-  --out "$OUT/gravity_plate_$ARCH" --overwrite > "$OUT/gravity_plate_$ARCH.log" 2>&1
-tc bench --arch "$ARCH" --render --particles $RP --json > "$OUT/render_$ARCH.json" \
-  2> "$OUT/render_$ARCH.log"
-"$PY" - "$OUT" "$ARCH" "$N1" "$N2" <<'PY'
+  --out "$W/gravity_plate_$ARCH" --overwrite > "$W/gravity_plate_$ARCH.log" 2>&1
+tc bench --arch "$ARCH" --render --particles $RP --json > "$W/render_$ARCH.json" \
+  2> "$W/render_$ARCH.log"
+tail -n 20 "$W"/*.log "$W"/gpu.txt > "$OUT/log.txt" 2>&1
+"$PY" - "$W" "$ARCH" "$N1" "$N2" "$OUT" <<'PY'
 import json, sys
 from pathlib import Path
 out, arch, n1, n2 = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
+back = Path(sys.argv[5])
 def load(p):
     try:
         return json.loads((out / p).read_text())
@@ -70,7 +73,7 @@ b1 = res[f"bench_{n1}"]
 if flow.get("wall_s") and b1.get("s_per_step"):
     res["gravity_plate"]["in_bench_steps"] = flow["wall_s"] / b1["s_per_step"]
 res["render"] = load(f"render_{arch}.json")
-(out / "summary.json").write_text(json.dumps(res, indent=1))
+(back / "summary.json").write_text(json.dumps(res, indent=1))
 for k in (n1, n2):
     b = res[f"bench_{k}"]
     print(f"bench {k}: {b.get('s_per_step')} s/step, "
