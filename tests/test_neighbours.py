@@ -46,6 +46,26 @@ class Probe:
             self.idsum[i] = ti.cast(acc[1], ti.i32)
             self.idsq[i] = acc[2]
 
+    def near(self, n, which):
+        """The grid's moving_near ('moving') or melt_near ('melt') of every particle."""
+        out = np.zeros(n, np.int32)
+        self._near(n, out, which)
+        return out
+
+    @ti.kernel
+    def _near(self, n: ti.i32, out: ti.types.ndarray(), which: ti.template()):
+        for i in range(n):
+            if ti.static(which == "moving"):
+                out[i] = self.grid.moving_near(i)
+            else:
+                out[i] = self.grid.melt_near(i)
+
+
+def block_has(pts, cell, selected):
+    """1 where a selected particle is in the 3^d block of cells around each particle."""
+    c = np.floor(pts.astype(np.float32) / cell).astype(int)
+    return (np.abs(c[:, None, :] - c[selected][None, :, :]).max(-1) <= 1).any(1).astype(np.int32)
+
 
 def brute_force(pts, radius):
     d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
@@ -144,17 +164,7 @@ def test_each_class_scan_finds_exactly_its_class(deterministic):
         p._probe(n, radius, which)
         np.testing.assert_array_equal(p.count.to_numpy(), adj.sum(1), err_msg=which)
         np.testing.assert_array_equal(p.idsum.to_numpy(), (adj * np.arange(n)).sum(1))
-
-    @ti.kernel
-    def melt_near(out: ti.types.ndarray()):
-        for i in range(n):
-            out[i] = p.grid.melt_near(i)
-    got = np.zeros(n, np.int32)
-    melt_near(got)
-    c = np.floor(pts.astype(np.float32) / cell).astype(int)
-    melt = c[fixed != 1]
-    want = (np.abs(c[:, None, :] - melt[None, :, :]).max(-1) <= 1).any(1)
-    np.testing.assert_array_equal(got, want.astype(np.int32))
+    np.testing.assert_array_equal(p.near(n, "melt"), block_has(pts, cell, fixed != 1))
 
 
 def test_escaped_particles_are_counted_not_lost():
@@ -175,15 +185,6 @@ def test_moving_near_flags_the_cells_around_liquid():
     p = Probe(3, pts, lower, upper, cell)
     p.fixed.from_numpy(fixed)
     p.grid.build(n)
-
-    @ti.kernel
-    def near(out: ti.types.ndarray()):
-        for i in range(n):
-            out[i] = p.grid.moving_near(i)
-    got = np.zeros(n, np.int32)
-    near(got)
-    c = np.floor(pts.astype(np.float32) / cell).astype(int)
-    moving = c[fixed == 0]
-    want = (np.abs(c[:, None, :] - moving[None, :, :]).max(-1) <= 1).any(1)
-    np.testing.assert_array_equal(got, want.astype(np.int32))
+    want = block_has(pts, cell, fixed == 0)
+    np.testing.assert_array_equal(p.near(n, "moving"), want)
     assert 0.1 < want.mean() < 0.9
