@@ -24,10 +24,11 @@
   (issue 17: they were 85 % of the pass and change slowly): every conduction pass takes the pairs
   with melt on either side (melt-melt, melt-mould; a mould particle scans only the melt slots of
   its cells, and only where melt is near), and every `mould_passes`-th pass, the largest number
-  (at most 10) whose time stays below the mould's own diffusion limit, also the mould-mould pairs
-  over the time since their last pass (clock.t_heat_mould), with the mould's exterior condition.
-  Each pair still enters both of its particles in the same pass, so the sum of m H stays
-  conserved; what lags is heat spreading inside the mould, by less than a tenth of a spacing.
+  (at most 5, setup/resolve.py) whose time stays below the mould's own diffusion limit, also the
+  mould-mould pairs over the time since their last pass (clock.t_heat_mould), with the mould's
+  exterior condition. Each pair still enters both of its particles in the same pass, so the sum
+  of m H stays conserved; what lags is heat spreading inside the mould, by less than a tenth of
+  a spacing.
   A pass over all pairs (the heat-only stage, the switch to it) takes each group over its own
   time since it last ran, so any pass brings every particle up to now.
 - A melt particle whose f_s reaches the critical solid fraction while it touches solid (a wall
