@@ -9,13 +9,15 @@ How close the archs must be: both compute in the same precision with the same fo
 backend may sum a particle's neighbours in another order (its scatter uses atomics, which order the
 particles inside a cell arbitrarily, and the compilers fuse operations differently), so they can
 differ by f32 rounding, which a splashing flow amplifies. Measured here (lavapipe against x64):
-the 3D dam break's centroid 5e-8 spacings apart after 0.02 s, its worst particle 2e-6; the pour's
-centroid 1e-5, worst particle 1e-3 after 0.05 s; temperatures within 6e-5 K. The tolerances sit
+the 3D dam break's centroid 2e-8 spacings apart after 0.01 s (5e-8 after 0.02 s), its worst
+particle 6e-7 (2e-6); the pour's centroid 1e-5, worst particle 1e-3 after 0.05 s; temperatures
+within 6e-5 K. The tolerances sit
 far above that and far below what a fault in data movement does (the fault this item was filed
 for zeroed components: particle 1 read y = 0 instead of 0.01, a whole spacing, and thousands of
 particles left the domain within 25 steps).
 """
 import json
+import os
 import subprocess
 import sys
 
@@ -31,8 +33,10 @@ CHECK_VULKAN = ("import sys\nfrom taichi_cast import runtime\nfrom taichi_cast.e
 
 
 def _cli(*args, timeout=600):
+    # lavapipe runs its shaders on one thread: the suite's other worker has the other core
+    env = {**os.environ, "LP_NUM_THREADS": "1"}
     return subprocess.run([sys.executable, "-m", "taichi_cast.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +66,7 @@ def _run_both(tmp_path_factory, name, case, *extra):
 def dambreak_3d(vulkan, tmp_path_factory):
     # rendered, so that the renderer's test below has frames to draw on both archs
     return _run_both(tmp_path_factory, "dambreak_3d", MOULDS / "dambreak_3d.toml", "--quick",
-                     "--end-time", "0.02", "--set", "output.fps=100", "--no-render")
+                     "--end-time", "0.01", "--set", "output.fps=200", "--no-render")
 
 
 def _agree(runs, dx, centroid_tol, position_tol):
