@@ -191,8 +191,8 @@ class Simulation(Reports):
         if self.stage == "heat":
             return
         n = self.n_active
-        if self.thermal_active:
-            self.thermal.conduct(n)          # bring H up to the switch time
+        if self.thermal_active and self.clock.flow_steps > 0:
+            self.thermal.catch_up(n)         # bring H up to the switch time
         self.stage_state.kinetic_energy_discarded = float(self.flow.zero_velocities(n))
         # the pour is over when the flow stops (a buffer still behind the plane stays melt there)
         if self.pour is not None:

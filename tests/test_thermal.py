@@ -196,7 +196,7 @@ def _melt_on_a_die(mould_passes=None):
     if mould_passes is not None:
         sim.thermal.mould_passes = mould_passes
     sim.run()
-    sim.thermal.conduct(sim.n_active)        # every pair brought up to the end time
+    sim.thermal.catch_up(sim.n_active)       # every pair brought up to the end time
     return sim
 
 

@@ -306,6 +306,15 @@ class Thermal:
         docstring); in the heat-only stage over the neighbour lists once they are built."""
         self.liquid_left = self._conduct(n, PAIRS_ALL, self.listed)
 
+    def catch_up(self, n: int):
+        """Every pair brought up to now at the end of the flow stage: the flow stage's own
+        passes (each variant of the pass costs some 0.3 s of compilation per run)."""
+        if self.mould_passes == 1:
+            self.conduct(n)
+        else:
+            self.liquid_left = self._conduct(n, PAIRS_MELT, False)
+            self._conduct(n, PAIRS_MOULD, False)
+
     @ti.func
     def _takes_part(self, i, kind, pairs: ti.template()):
         """Particle i in a pass over `pairs`: with PAIRS_MELT every melt particle and the mould
