@@ -19,7 +19,7 @@ from .inflow import plan_inlet
 
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 370  # 3D: props 20 + state 92 (x in f64, strain) + record 20 (each twice, for sorting) + work 96 + grid 8
+BYTES_PER_PARTICLE = 374  # 3D: props 20 + state 92 (x in f64, strain) + record 20 (each twice, for sorting) + work 100 + grid 8
 MAX_CELLS = 200_000_000
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
@@ -32,9 +32,10 @@ HEAT_EVERY_MAX = 10    # conduction pass at least every 10 flow steps
 # mould-mould conduction at least every 5 conduction passes in the flow stage (solver/thermal.py):
 # in 5 passes of a pour (50 flow steps, 1 ms in gravity_plate) heat diffuses 0.08 mm into an H13
 # die, a twenty-fifth of a spacing. Measured (2D, 1 mm, A356 at 700 C on H13 at 20 C in perfect
-# contact, 0.3 s): every 10 passes moves the melt's mean temperature by 0.12 K of a 93 K drop and
-# the die's surface by 1.2 K of 400; a melt freezing on a plate (tests/test_thermal.py) stops at
-# the same place every 1, 2 and 5 passes, and at another (50 mm short) every 10
+# contact, 0.1 s, then a pass over every pair): against every pass, the die's hottest particle
+# 1.2 K cooler of a 292 K rise every 5 passes, 2.5 K every 10 (the melt's mean 0.02 / 0.03 K of a
+# 54 K drop); a melt freezing on a plate (tests/test_thermal.py) stops at 86 mm every 1, 2 and 5
+# passes, at 67 mm every 10
 MOULD_PASSES_MAX = 5
 TOUCH_RADIUS = 1.5     # in dx: a melt particle this close to solid is attached to it
 

@@ -100,12 +100,10 @@ class Thermal:
         melt, every mould_passes-th of those also the mould's among themselves."""
         if not self.sw.thermal_active or flow_steps % self.heat_every:
             return
-        if self.mould_passes == 1:
-            self.liquid_left = self._conduct(n, PAIRS_ALL, False)
-            return
-        self.liquid_left = self._conduct(n, PAIRS_MELT, False)
         if (flow_steps // self.heat_every) % self.mould_passes == 0:
-            self._conduct(n, PAIRS_MOULD, False)
+            self.catch_up(n)                                    # every pair
+        else:
+            self.liquid_left = self._conduct(n, PAIRS_MELT, False)
 
     # ------------------------------------------------------------ H(T), eq. (23)
     @ti.func
@@ -307,8 +305,9 @@ class Thermal:
         self.liquid_left = self._conduct(n, PAIRS_ALL, self.listed)
 
     def catch_up(self, n: int):
-        """Every pair brought up to now at the end of the flow stage: the flow stage's own
-        passes (each variant of the pass costs some 0.3 s of compilation per run)."""
+        """Every pair brought up to now with the flow stage's own passes (its mould passes, the
+        switch to the heat-only stage): each variant of the pass costs some 0.3 s of compilation
+        per run."""
         if self.mould_passes == 1:
             self.conduct(n)
         else:
