@@ -125,10 +125,14 @@ def _bench_heat(sim, steps: int, s_per_flow_step: float, flow_dt: float) -> dict
 
 
 def run_render_bench(particles: int = 200_000, size=(1280, 720), frames: int = 10,
-                     arch: str = "cpu") -> dict:
+                     arch: str = "cpu", style: str = "particles") -> dict:
     """ms per frame of the renderer: a block of `particles` spheres (a melt column on the
-    lattice, a quarter of it hot) seen by the iso camera, colours from the temperature map."""
-    from .post.render import Renderer, camera_preset, colour_map
+    lattice, a quarter of it hot) seen by the iso camera, colours from the temperature map.
+    style 'surface': the block's surface reconstructed each frame (post/surface.py, as a 3D
+    run's frames are) and drawn as triangles, the two timed apart."""
+    from .post.render import Renderer, camera_preset, colour_map, value_colours
+    if style not in ("particles", "surface"):
+        raise ValueError(f"render style '{style}' is unknown: choose particles or surface")
 
     side = int(round((particles / 2) ** (1 / 3)))
     nx, ny, nz = side, side, max(1, particles // (side * side))
@@ -141,15 +145,39 @@ def run_render_bench(particles: int = 200_000, size=(1280, 720), frames: int = 1
     cols = lut[(np.clip((T - 20) / 680, 0, 1) * 255).astype(int)]
     w, h = size
     cam = camera_preset("iso", pts.min(axis=0), pts.max(axis=0), w / h)
+    if style == "surface":
+        from .post.surface import reconstruct
+        scale = (20.0, 700.0)
+
+        def frame():
+            surf = reconstruct(pts, dx, 1.3, {"T": T})
+            t_draw = time.perf_counter()
+            img = ren.render(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, cam,
+                             mesh=(surf.vertices, surf.triangles,
+                                   value_colours(surf.point_data["T"], scale, lut),
+                                   surf.normals))
+            return img, surf.seconds, time.perf_counter() - t_draw, len(surf.triangles)
+    else:
+        def frame():
+            t_draw = time.perf_counter()
+            img = ren.render(pts, cols, 0.5 * dx, cam)
+            return img, 0.0, time.perf_counter() - t_draw, 0
     t0 = time.perf_counter()
-    ren = Renderer(w, h, len(pts), arch=arch)
-    ren.render(pts, cols, 0.5 * dx, cam)             # compiles
+    ren = Renderer(w, h, len(pts) if style == "particles" else 1, arch=arch)
+    frame()                                            # compiles
     first_s = time.perf_counter() - t0
+    recon = draw = 0.0
     t0 = time.perf_counter()
     for _ in range(frames):
-        img = ren.render(pts, cols, 0.5 * dx, cam)
+        img, r_s, d_s, triangles = frame()
+        recon += r_s
+        draw += d_s
     per = (time.perf_counter() - t0) / frames
     covered = float(np.mean(np.any(img != img[0, 0], axis=2)))
-    return {"arch": arch, "particles": len(pts), "width": w, "height": h, "frames": frames,
-            "first_frame_s": first_s, "ms_per_frame": 1000 * per,
-            "image_fraction_covered": covered}
+    out = {"arch": arch, "style": style, "particles": len(pts), "width": w, "height": h,
+           "frames": frames, "first_frame_s": first_s, "ms_per_frame": 1000 * per,
+           "image_fraction_covered": covered}
+    if style == "surface":
+        out.update(reconstruct_ms_per_frame=1000 * recon / frames,
+                   draw_ms_per_frame=1000 * draw / frames, triangles=triangles)
+    return out

@@ -167,7 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--camera", choices=("iso", "front", "side", "top"), default="iso",
                    help="camera preset from the run's bounding box (2D runs: front)")
     v.add_argument("--fps", type=_positive_float, default=30.0, help="video frames per second")
-    v.add_argument("--no-png", action="store_true", help="only the MP4")
+    pngs = v.add_mutually_exclusive_group()
+    pngs.add_argument("--png", choices=("key", "all", "none"), default="key",
+                      help="PNGs in OUTDIR/png_<mode>/: key (default) the end of the fill, "
+                           "mid-solidification and the last frame (end_of_fill.png, ...); all "
+                           "every frame; none")
+    pngs.add_argument("--no-png", action="store_true", help="only the MP4 (--png none)")
     v.add_argument("--paraview", action="store_true",
                    help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
     v.add_argument("--no-video", action="store_true", help="no MP4/PNG (with --paraview)")
@@ -269,6 +274,12 @@ def cmd_run(args) -> int:
         for row in m.get("profile", [])[:8]:
             print(f"  {row['kernel']:32s} {row['share']:6.1%} {row['calls']:8d} calls "
                   f"{row['mean_ms']:8.3f} ms")
+        size = m["size_bytes"]                  # run.json's, measured after the rendering
+        print(f"  {size['total'] / 1e6:.1f} MB in {out} (" + ", ".join(
+            f"{label} {size[key] / 1e6:.1f}" for key, label in (
+                ("frames", "frames"), ("videos", "videos"), ("pngs", "PNGs"),
+                ("paraview", "ParaView"), ("checkpoints", "checkpoints"), ("other", "other")))
+            + " MB)")
     return 0
 
 
@@ -446,8 +457,9 @@ def cmd_render(args) -> int:
                                                  for k in info["series"]))
     for mode in dict.fromkeys(modes):
         info = render_run(out, mode, camera=args.camera, size=(w, h), fps=args.fps,
-                          png=not args.no_png, arch=args.arch)
-        print(f"{info['video']}: {info['frames']} frames, {info['ms_per_frame']:.0f} ms per frame")
+                          png="none" if args.no_png else args.png, arch=args.arch)
+        print(f"{info['video']}: {info['frames']} frames, {info['ms_per_frame']:.0f} ms per frame"
+              + (f"; {info['pngs']} PNGs" if info["pngs"] else ""))
     return 0
 
 

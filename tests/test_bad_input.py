@@ -45,6 +45,7 @@ CASES = {
     "render_odd_size": (GOOD + "\n[render]\nsize = [1281, 720]\n", ["render.size", "even"]),
     "render_unknown_mode": (GOOD + '\n[render]\nmodes = ["temprature"]\n',
                             ["render.modes", "temperature"]),
+    "render_png": (GOOD + '\n[render]\npng = "every"\n', ["render.png", "'key'", "'all'"]),
     "negative_flow_rate": (GOOD + INLET + "mass_flow_rate = -2.0\n",
                            ["inlet.mass_flow_rate", "greater than 0"]),
     "toml_syntax": (GOOD.replace("spacing = 0.005", "spacing = = 0.005"), ["line", "column"]),

@@ -76,9 +76,10 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
     manifest = json.loads((out / "run.json").read_text())
     assert set(manifest["render"]["videos"]) == {"temperature", "fill"}
     assert manifest["render"]["videos"]["fill"]["bytes"] > 0
-    assert len(list((out / "png_fill").glob("frame_*.png"))) == 5
+    # PNGs of the key frames only: water neither fills the box nor freezes, so the last alone
+    assert sorted(p.name for p in (out / "png_fill").iterdir()) == ["last.png"]
     assert (out / "paraview" / "melt.pvd").exists()
-    info = render_run(out, "temperature", size=(160, 96), fps=10)
+    info = render_run(out, "temperature", size=(160, 96), fps=10, png="all")
     assert info["frames"] == 5
     reader = iio.get_reader(info["video"])
     frames = [f for f in reader]
@@ -86,7 +87,7 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
     first = iio.imread(out / "png_temperature" / "frame_00000.png")
     again = render_run(out, "speed", size=(160, 96), fps=10, out_name="again_speed")
     assert again["frames"] == 5
-    render_run(out, "temperature", size=(160, 96), fps=10, out_name="again")
+    render_run(out, "temperature", size=(160, 96), fps=10, out_name="again", png="all")
     assert np.array_equal(first, iio.imread(out / "png_again" / "frame_00000.png"))
     with pytest.raises(ValueError, match="even"):
         Renderer(161, 96, 10)
@@ -110,9 +111,9 @@ def _check_paraview(out):
         n_melt = int(np.isin(f["kind"], (0, 2, 3)).sum())
     head = (out / "paraview" / files[-1]).read_bytes().split(b"<AppendedData")[0].decode()
     assert f'NumberOfPoints="{n_melt}"' in head
-    names = dict(re.findall(r'Name="(\w+)" NumberOfComponents="(\d)"', head))
+    names = dict(re.findall(r'Name="(\w+)"(?: NumberOfComponents="(\d)")?', head))
     for key in ("T", "fs", "p", "rho", "t_solid", "niyama", "entrapment"):
-        assert names.get(key) == "1", key
+        assert names.get(key) == "", key          # a scalar: VTK's default of one component
     assert names["v"] == "3"
     assert (out / "paraview" / "mould.pvd").exists()
 

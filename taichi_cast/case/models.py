@@ -283,7 +283,10 @@ class Render(_Strict):
     modes: list[Literal["temperature", "fill", "solid_fraction", "speed"]] = Field(
         ["temperature", "fill"], description="one video per colour mode")
     fps: float = Field(30.0, gt=0, le=240, description="video frames per second")
-    png: bool = Field(True, description="also every frame as PNG")
+    png: Literal["key", "all", "none"] = Field(
+        "key", description="PNGs beside each video, in png_<mode>/: 'key' only the key frames "
+                           "(end_of_fill.png, mid_solidification.png, last.png), 'all' every "
+                           "frame (frame_00000.png ...), 'none'; true / false mean all / none")
     paraview: bool = Field(True, description="ParaView series (paraview/melt.pvd, mould.pvd)")
 
     @model_validator(mode="after")
@@ -300,6 +303,19 @@ class Render(_Strict):
             raise ValueError("render.clip is [[x, y, z], [nx, ny, nz]]: a point of the plane "
                              "and a non-zero normal (m)")
         return self
+
+    @field_validator("png", mode="before")
+    @classmethod
+    def _png_choice(cls, v):
+        # png was a bool until issue 18 (true, the default then: every frame, some 250 MB for
+        # the 2D demo); case files written then keep their meaning
+        if isinstance(v, bool):
+            return "all" if v else "none"
+        if v not in ("key", "all", "none"):
+            raise ValueError("give 'key' (the key frames: end of fill, mid-solidification, the "
+                             "last; the default), 'all' (every frame) or 'none'; true / false "
+                             "also mean all / none")
+        return v
 
     @field_validator("size")
     @classmethod

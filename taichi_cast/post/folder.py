@@ -2,7 +2,7 @@
 
     DIR/frames/frame_00000.npz ...  t, x, v, rho, p, T, H, fs, kind, material, mass, t_frozen,
                                     t_solid, cooling_rate, thermal_gradient, niyama
-                                    (see Simulation.snapshot)
+                                    (see Simulation.snapshot); zlib-compressed (savez_compressed)
     DIR/fill_map.npz                the cavity lattice (origin, dx, cavity mask) and the time each
                                     cavity cell first held melt (arrival, -1 never)
     DIR/case.resolved.toml          the case with every default and derived value filled in
@@ -13,7 +13,10 @@
                                     time, defect flags with where, particles, steps, wall time
     DIR/checkpoints/checkpoint_00012.npz   the whole state at a frame, for --resume (the last
                                     two kept; run/checkpoint.py)
-    DIR/<mode>.mp4, DIR/png_<mode>/ the [render] videos and frames (post/render.py), one per mode
+    DIR/<mode>.mp4, DIR/png_<mode>/ the [render] videos and their PNGs (post/render.py), one per
+                                    mode: by default only the key frames (KEY_FRAMES:
+                                    end_of_fill.png, mid_solidification.png, last.png), with
+                                    [render] png = "all" every frame (frame_00000.png ...)
     DIR/result_maps.png, history.png, result_solidification_3d.png   result pictures
                                     (post/results.py)
     DIR/paraview/                   melt and mould VTU series with .pvd indexes (post/paraview.py)
@@ -49,6 +52,8 @@ SOLIDIFICATION_3D = "result_solidification_3d.png"
 VARIANT_CASE = "variant.toml"
 VARIANT = "variant.json"
 RUN_LOG = "run.log"
+# the frames that get a PNG of their own by default ([render] png = "key"; RunFolder.key_frames)
+KEY_FRAMES = ("end_of_fill", "mid_solidification", "last")
 
 # what a run writes into its folder: cleared by --overwrite (nothing else there is touched,
 # except the videos and PNG folders, <mode>.mp4 and png_<mode>/)
@@ -214,6 +219,60 @@ class RunFolder:
     def manifest(self) -> dict:
         return json.loads(self.manifest_path.read_text())
 
+    def key_frames(self) -> dict:
+        """The frames that get a picture of their own ([render] png = "key"), by name (KEY_FRAMES),
+        each {"frame": its index in frames(), "t": s}; a name is absent when its moment never
+        came:
+            end_of_fill         the first frame at or after the fill time (run.json's
+                                fill.fill_time_s); in a run whose cavity never filled, the first
+                                frame at or after the end of the flow stage (solidification.
+                                heat_only_since_s); neither (or no summaries yet, a run still
+                                going): absent
+            mid_solidification  the first frame with half of the melt's mass solid (the
+                                mass-weighted mean fs of the MELT_KINDS particles >= 0.5)
+            last                the last frame
+        Reads only t, kind, fs and mass of each frame."""
+        from ..kinds import MELT_KINDS
+        frames = self.frames()
+        if not frames:
+            return {}
+        try:
+            m = self.manifest()
+        except (OSError, json.JSONDecodeError):
+            m = {}
+        t_fill = (m.get("fill") or {}).get("fill_time_s")
+        if t_fill is None:
+            t_fill = (m.get("solidification") or {}).get("heat_only_since_s")
+        out, mid = {}, None
+        for k, f in enumerate(frames):
+            snap = self.read_frame(f, ("t", "kind", "fs", "mass"))
+            t = float(snap["t"])
+            if t_fill is not None and "end_of_fill" not in out and t >= t_fill - 1e-9:
+                out["end_of_fill"] = {"frame": k, "t": t}
+            melt = np.isin(snap["kind"], MELT_KINDS)
+            if mid is None and melt.any() and np.average(
+                    snap["fs"][melt], weights=snap["mass"][melt].astype(np.float64)) >= 0.5:
+                mid = {"frame": k, "t": t}
+        if mid is not None:
+            out["mid_solidification"] = mid
+        out["last"] = {"frame": len(frames) - 1, "t": t}
+        return {name: out[name] for name in KEY_FRAMES if name in out}
+
+    def sizes(self) -> dict:
+        """Bytes in the folder, in all and by part: frames, videos (*.mp4), pngs (png_*/),
+        paraview, checkpoints and other (run.json, summary, pictures, fill map, ...)."""
+        parts = dict.fromkeys(("frames", "videos", "pngs", "paraview", "checkpoints", "other"), 0)
+        for p in self.path.rglob("*"):
+            if not p.is_file() or p.is_symlink():
+                continue
+            top = p.relative_to(self.path).parts[0]
+            part = ("frames" if top == FRAMES else "paraview" if top == PARAVIEW
+                    else "checkpoints" if top == CHECKPOINTS
+                    else "pngs" if top.startswith("png_") and top != p.name
+                    else "videos" if top == p.name and p.suffix == ".mp4" else "other")
+            parts[part] += p.stat().st_size
+        return {"total": sum(parts.values()), **parts}
+
     def summary(self) -> dict:
         return json.loads(self.summary_path.read_text())
 
@@ -237,7 +296,11 @@ class RunFolder:
 
     # ---------------------------------------------------------------- writers (atomic)
     def write_frame(self, k: int, snap: dict):
-        atomic_write_npz(self.frame_path(k), snap)
+        # compressed (zlib): a frame of the 2D demo (1,911 particles) is 4-5x smaller for 2 ms
+        # more per write, a 3D one of 42,700 (gravity_plate) 12x for 45 ms; a frame comes every
+        # few hundred steps (0.2-1 s of the demo's step loop, 11 s of the 3D one), so that is
+        # about 1 % of the demo's run and 0.4 % of the 3D one (docs/outputs.md)
+        atomic_write_npz(self.frame_path(k), snap, compressed=True)
 
     def write_manifest(self, manifest: dict):
         atomic_write_json(self.manifest_path, manifest)

@@ -6,6 +6,8 @@
                              marked
     OUTDIR/history.png       fill fraction and mean (and lowest) melt temperature against time
     OUTDIR/result_solidification_3d.png   3D runs: the melt by when it became solid, iso view
+    OUTDIR/result_surface_3d.png   3D runs: the casting's surface coloured by fill time and by
+                             time to solid, from two cameras, the hot spot (last to freeze) marked
 
 Snapshots keep particles in their original order and a pour only appends, so particle i of one
 frame is particle i of every later frame: the temperature at the end of fill is read from the
@@ -136,6 +138,86 @@ def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> 
     import imageio.v2 as iio
     target = str(picture or run.solidification_picture)
     iio.imwrite(target, img)
+    return target
+
+
+SURFACE_VIEWS = {"front left": np.array([1.0, -1.3, 0.9]),
+                 "back right": np.array([-1.0, 1.3, 0.9])}
+
+
+def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | None:
+    """3D runs: the casting's surface (post/surface.py, the last frame's melt) coloured by fill
+    time and by time to solid, seen from two cameras (2 x 2 tiles), the hot spot (the last
+    region to freeze, from run.json) marked with its time. None for 2D runs, runs without melt
+    or without pysplashsurf."""
+    from PIL import Image, ImageDraw
+
+    from .render import Camera, Renderer, colour_map, overlay, value_colours
+    try:
+        from .surface import reconstruct
+    except ImportError:
+        return None
+    run = RunFolder(run_dir)
+    if not run.has_frames() or run.frame(-1, ("x",))["x"].shape[1] != 3:
+        return None
+    maps = particle_maps(run.path)
+    if not len(maps["x"]):
+        return None
+    case = run.resolved_case()
+    dx = float(case["sph"]["spacing"])
+    ratio = float(case["sph"].get("smoothing_ratio", 1.3))
+    panels = [("fill_time", "fill time (s)", "viridis"), ("t_solid", "t solid (s)", "magma")]
+    values = {}
+    for key, _, _ in panels:
+        v = maps[key]
+        # never reached / not yet solid: the scale's top (latest), so it reads as 'last'
+        top = float(np.nanmax(v)) if np.isfinite(v).any() else 0.0
+        values[key] = np.where(np.isfinite(v), v, top)
+    surf = reconstruct(maps["x"], dx, ratio, values)
+    if surf.empty:
+        return None
+    w, h = size
+    tw, th = (w // 2) // 2 * 2, (h // 2) // 2 * 2
+    ren = Renderer(tw, th, 1, arch=arch)
+    lo, hi = surf.vertices.min(axis=0), surf.vertices.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo))
+    sol = run.manifest().get("solidification", {})
+    last = sol.get("last_to_freeze")
+    canvas = Image.new("RGB", (2 * tw, 2 * th))
+    for row, (key, label, cmap) in enumerate(panels):
+        lut = colour_map(cmap)
+        v = maps[key]
+        scale = ((float(np.nanmin(v)), float(np.nanmax(v))) if np.isfinite(v).any()
+                 else (0.0, 1.0))
+        colours = value_colours(surf.point_data[key], scale, lut)
+        for col, (view, direction) in enumerate(SURFACE_VIEWS.items()):
+            direction = direction / np.linalg.norm(direction)
+            dist = radius / np.sin(np.radians(35.0) / 2) * 1.05
+            cam = Camera(eye=tuple(centre + dist * direction), target=tuple(centre))
+            img = ren.render(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, cam,
+                             mesh=(surf.vertices, surf.triangles, colours, surf.normals))
+            lines = [f"{case['name']}: {label}", f"casting surface, {view}"]
+            if key == "t_solid" and last:
+                t_end = sol.get("time_to_full_solidification_s")
+                lines.append("+ hot spot: last to freeze"
+                             + (f", solid at {t_end:.0f} s" if t_end is not None else ""))
+            tile = Image.fromarray(overlay(img, lines, scale, lut, label))
+            if key == "t_solid" and last:
+                # the hot spot lies inside the casting: its projection, marked through the skin
+                eye, r, u, f = cam.basis()
+                d = np.asarray(last["centroid_m"], float) - eye
+                focal = 0.5 * th / np.tan(np.radians(cam.fov_deg) / 2)
+                sx = 0.5 * tw + focal * d.dot(r) / d.dot(f)
+                sy = 0.5 * th - focal * d.dot(u) / d.dot(f)
+                draw = ImageDraw.Draw(tile)
+                arm = max(6, th // 30)
+                for dxy in ((arm, 0), (0, arm)):
+                    draw.line([(sx - dxy[0], sy - dxy[1]), (sx + dxy[0], sy + dxy[1])],
+                              fill=(0, 230, 255), width=3)
+            canvas.paste(tile, (col * tw, row * th))
+    target = str(picture or run.surface_maps_picture)
+    canvas.save(target)
     return target
 
 

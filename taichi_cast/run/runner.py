@@ -431,6 +431,15 @@ class RunRecorder:
                                                  quiet=self.quiet)
         self.write_manifest()
 
+    def record_size(self):
+        """The folder's size, in all and by part (RunFolder.sizes), into run.json: the last
+        thing a run writes, so the videos count (run.json itself as it was a moment before)."""
+        try:
+            self.manifest["size_bytes"] = self.folder.sizes()
+            self.write_manifest()
+        except OSError as err:
+            raise _disk_error(err, self.out) from None
+
     def interrupted_error(self, resume_hint: str | None = None,
                           rendered: bool = False) -> RunInterrupted:
         """The RunInterrupted to raise after a signal stopped the run: what was written and the
@@ -480,6 +489,7 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
     rendered = render and case.render.enabled
     if rendered:
         rec.render()
+    rec.record_size()
     if rec.stop is not None:
         raise rec.interrupted_error(resume_hint, rendered)
     return rec.manifest

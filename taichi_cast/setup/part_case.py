@@ -592,8 +592,8 @@ def _case_text(*, o, name, part, dx, why_dx, v_max, inlet_centre, r_in, q_mass, 
               f"heat only",
               "",
               "[render]",
-              "png = false     # every frame as PNG is hundreds of MB in 3D; the videos and the "
-              "result maps are written, `taichi-cast render OUTDIR` makes PNGs",
+              'png = "key"     # PNGs of the end of fill, mid-solidification and the last '
+              'frame beside each video; "all" is every frame (hundreds of MB in 3D), "none" none',
               "",
               "[output]",
               f"fps = {_fmt(max(60.0 / t_fill, 10.0), 3)}",
