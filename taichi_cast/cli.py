@@ -173,9 +173,20 @@ def build_parser() -> argparse.ArgumentParser:
                            "mid-solidification and the last frame (end_of_fill.png, ...); all "
                            "every frame; none")
     pngs.add_argument("--no-png", action="store_true", help="only the MP4 (--png none)")
+    v.add_argument("--style", choices=("auto", "particles", "surface"), default=None,
+                   help="the melt as particles or as its reconstructed surface (default: the "
+                        "run's [render] style, 'auto': the surface in 3D where it costs at most "
+                        "0.5 s per frame)")
     v.add_argument("--paraview", action="store_true",
                    help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
-    v.add_argument("--no-video", action="store_true", help="no MP4/PNG (with --paraview)")
+    v.add_argument("--surface-mesh", action="store_true",
+                   help="also every frame's melt surface as a mesh (3D runs): "
+                        "OUTDIR/surface/melt_NNNNN.vtk and melt.pvd for ParaView")
+    v.add_argument("--surface-format", choices=("vtk", "obj", "ply"), default="vtk",
+                   help="format of --surface-mesh: vtk (ParaView, with T, fs, fill time, "
+                        "t_solid), ply (Blender, with the values), obj (geometry)")
+    v.add_argument("--no-video", action="store_true",
+                   help="no MP4/PNG (with --paraview or --surface-mesh)")
 
     g = sub.add_parser("view", help="run a case live in a window (Taichi GGUI): play, orbit, "
                                     "colour modes, clip plane, what-if sliders",
@@ -226,6 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--render", action="store_true",
                    help="time the renderer instead: ms per 1280x720 frame at --particles "
                         "(default 200,000 for this)")
+    b.add_argument("--style", choices=("particles", "surface"), default="particles",
+                   help="with --render: draw spheres, or reconstruct the surface each frame "
+                        "and draw it (reconstruction and drawing timed apart)")
     return p
 
 
@@ -278,7 +292,8 @@ def cmd_run(args) -> int:
         print(f"  {size['total'] / 1e6:.1f} MB in {out} (" + ", ".join(
             f"{label} {size[key] / 1e6:.1f}" for key, label in (
                 ("frames", "frames"), ("videos", "videos"), ("pngs", "PNGs"),
-                ("paraview", "ParaView"), ("checkpoints", "checkpoints"), ("other", "other")))
+                ("paraview", "ParaView"), ("surfaces", "surfaces"),
+                ("checkpoints", "checkpoints"), ("other", "other")) if size.get(key, 0))
             + " MB)")
     return 0
 
@@ -455,11 +470,22 @@ def cmd_render(args) -> int:
         info = export_run(out)
         print(f"{info['folder']}: " + ", ".join(f"{k}.pvd ({info['frames'][k]} frames)"
                                                  for k in info["series"]))
+    if args.surface_mesh:
+        from .post.surface import export_surfaces
+        try:
+            info = export_surfaces(out, args.surface_format)
+        except ValueError as err:
+            raise TaichiCastError(f"--surface-mesh: {err}") from None
+        print(f"{info['folder']}: {info['meshes']} {args.surface_format.upper()} meshes"
+              + (f" and {Path(info['series']).name}" if info["series"] else "")
+              + f", {info['bytes'] / 1e6:.1f} MB, {info['seconds']:.1f} s")
+    style = args.style or RunFolder(out).resolved_case().get("render", {}).get("style", "auto")
     for mode in dict.fromkeys(modes):
         info = render_run(out, mode, camera=args.camera, size=(w, h), fps=args.fps,
-                          png="none" if args.no_png else args.png, arch=args.arch)
+                          png="none" if args.no_png else args.png, arch=args.arch, style=style)
         print(f"{info['video']}: {info['frames']} frames, {info['ms_per_frame']:.0f} ms per frame"
-              + (f"; {info['pngs']} PNGs" if info["pngs"] else ""))
+              + (f"; {info['pngs']} PNGs" if info["pngs"] else "")
+              + f"; the melt as {info['style']} ({info['style_reason']})")
     return 0
 
 
@@ -501,7 +527,8 @@ def cmd_bench(args) -> int:
                               f"(support radius in units of dx; 2 is the common choice).")
     if args.render:
         from .bench import run_render_bench
-        res = run_render_bench(particles=args.particles or 200_000, arch=args.arch)
+        res = run_render_bench(particles=args.particles or 200_000, arch=args.arch,
+                               style=args.style, frames=10 if args.style == "particles" else 3)
     else:
         res = run_bench(particles=args.particles or 100_000, steps=args.steps, warmup=args.warmup,
                         support_ratio=args.support_ratio, arch=args.arch, thermal=args.thermal)

@@ -111,7 +111,7 @@ def test_the_vtu_is_compressed_and_reads_back_as_the_frame(run):
 
 def test_run_json_records_the_folder_size(run):
     size = run.manifest()["size_bytes"]
-    parts = ("frames", "videos", "pngs", "paraview", "checkpoints", "other")
+    parts = ("frames", "videos", "pngs", "paraview", "surfaces", "checkpoints", "other")
     assert size["total"] == sum(size[p] for p in parts)
 
     def total(paths):
@@ -140,3 +140,15 @@ def test_the_render_command_takes_png(run, capsys):
     for flag in (["--png", "none"], ["--no-png"]):
         assert main(base + flag) == 0
         assert "PNGs" not in capsys.readouterr().out
+
+
+def test_surface_meshes_of_a_2d_run_are_refused_with_the_reason(run, capsys):
+    from taichi_cast.cli import main
+    assert main(["render", str(run.path), "--surface-mesh", "--no-video"]) != 0
+    err = capsys.readouterr().err
+    assert "surface meshes are for 3D runs" in err and "Traceback" not in err
+    assert not (run.path / "surface").exists()
+    # and a 2D run gets no casting surface, its melt drawn as particles by 'auto' with why
+    assert not run.casting_surface_path.exists()
+    video = run.manifest()["render"]["videos"]["temperature"]
+    assert video["style"] == "particles" and "2D" in video["style_reason"]

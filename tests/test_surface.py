@@ -150,3 +150,76 @@ def test_the_2d_surface_style_fills_the_melt_region():
         cover[style] = np.any(inner != bg, axis=2).mean()
     assert cover["surface"] > 0.999
     assert cover["particles"] == pytest.approx(np.pi / 4, abs=0.06)
+
+
+# ---------------------------------------------------------------- a 3D run's surfaces
+MOULDS = __import__("pathlib").Path(__file__).parent.parent / "moulds"
+
+
+@pytest.fixture(scope="module")
+def poured(tmp_path_factory):
+    """gravity_plate --quick (the STL die, a pour) to 0.03 s, rendered as a run renders by
+    default at a small size: the melt drawn as a surface ('auto'), the casting's surface and the
+    surface maps written."""
+    from taichi_cast.case import load_case, quick_case
+    from taichi_cast.post.folder import RunFolder
+    from taichi_cast.run.runner import run_case
+    out = tmp_path_factory.mktemp("surface") / "run"
+    case = quick_case(load_case(MOULDS / "gravity_plate.toml",
+                                ["end_time=0.03", "render.size=[192, 108]",
+                                 'render.modes=["temperature"]']))
+    run_case(case, out, quiet=True)
+    return RunFolder(out)
+
+
+def test_a_3d_run_draws_its_melt_as_a_surface_and_says_why(poured):
+    video = poured.manifest()["render"]["videos"]["temperature"]
+    assert video["style"] == "surface", video["style_reason"]
+    assert "within the 0.5 s budget" in video["style_reason"]
+    assert video["reconstruct_ms_per_frame"] > 0 and video["draw_ms_per_frame"] > 0
+    assert poured.surface_maps_picture.exists()
+    assert poured.manifest()["size_bytes"]["surfaces"] > 0
+
+
+def _read(path):
+    import meshio
+    return meshio.read(str(path))
+
+
+def test_the_casting_surface_carries_the_results(poured):
+    mesh = _read(poured.casting_surface_path)
+    tris = mesh.cells_dict["triangle"]
+    assert len(tris) > 100
+    snap = poured.frame(-1)
+    melt = np.isin(snap["kind"], (0, 2, 3))
+    T = mesh.point_data["T"]
+    # the interpolation stays within the melt's own range (a normalised SPH average)
+    assert snap["T"][melt].min() - 1e-3 <= T.min() and T.max() <= snap["T"][melt].max() + 1e-3
+    for key in ("fs", "fill_time", "t_solid", "normals"):
+        assert key in mesh.point_data, key
+    # where the melt is: every vertex within the smoothing length h = 1.3 dx of a melt particle
+    # (measured 1.05 dx at most, at the splashes: the colour field a few loose particles sum)
+    from scipy.spatial import cKDTree
+    dx = float(poured.resolved_case()["sph"]["spacing"])
+    dist, _ = cKDTree(snap["x"][melt]).query(mesh.points)
+    assert dist.max() < 1.3 * dx
+
+
+@pytest.mark.parametrize("fmt", ["vtk", "ply", "obj"])
+def test_the_render_command_writes_a_mesh_per_frame(poured, fmt, capsys):
+    from taichi_cast.cli import main
+    assert main(["render", str(poured.path), "--surface-mesh", "--surface-format", fmt,
+                 "--no-video"]) == 0
+    n = len(poured.frames())
+    meshes = sorted(poured.surface_dir.glob(f"melt_*.{fmt}"))
+    assert len(meshes) == n and f"{n} {fmt.upper()} meshes" in capsys.readouterr().out
+    last = _read(meshes[-1])
+    assert len(last.cells_dict["triangle"]) > 100
+    if fmt != "obj":
+        assert "T" in last.point_data and "fill_time" in last.point_data
+    if fmt == "vtk":                         # the series ParaView opens, with the frames' times
+        import xml.etree.ElementTree as ET
+        sets = ET.parse(poured.surface_dir / "melt.pvd").getroot().iter("DataSet")
+        rows = [(float(d.get("timestep")), d.get("file")) for d in sets]
+        assert [f for _, f in rows] == [m.name for m in meshes]
+        assert np.allclose([t for t, _ in rows], poured.frame_times())

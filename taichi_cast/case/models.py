@@ -288,6 +288,17 @@ class Render(_Strict):
                            "(end_of_fill.png, mid_solidification.png, last.png), 'all' every "
                            "frame (frame_00000.png ...), 'none'; true / false mean all / none")
     paraview: bool = Field(True, description="ParaView series (paraview/melt.pvd, mould.pvd)")
+    style: Literal["auto", "particles", "surface"] = Field(
+        "auto", description="the melt as particles, or as its reconstructed surface "
+                            "(splashsurf; 2D: one filled region); 'auto': the surface in 3D "
+                            "where a frame costs at most 0.5 s here, particles otherwise (the "
+                            "choice and its reason in run.json)")
+    surface_mesh: bool = Field(
+        False, description="also every frame's melt surface as a mesh in surface/ (3D runs)")
+    surface_format: Literal["vtk", "obj", "ply"] = Field(
+        "vtk", description="surface meshes: 'vtk' (ParaView, with T, fs, fill and solid times, "
+                           "and the series surface/melt.pvd), 'ply' (Blender, with the values), "
+                           "'obj' (geometry)")
 
     @model_validator(mode="after")
     def _custom_camera(self) -> "Render":

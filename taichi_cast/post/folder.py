@@ -17,8 +17,12 @@
                                     mode: by default only the key frames (KEY_FRAMES:
                                     end_of_fill.png, mid_solidification.png, last.png), with
                                     [render] png = "all" every frame (frame_00000.png ...)
-    DIR/result_maps.png, history.png, result_solidification_3d.png   result pictures
-                                    (post/results.py)
+    DIR/result_maps.png, history.png, result_solidification_3d.png, result_surface_3d.png
+                                    result pictures (post/results.py)
+    DIR/casting_surface.vtk         3D runs: the final casting's surface with its solidification
+                                    time, fill time, T and fs per vertex (post/surface.py)
+    DIR/surface/melt_00000.vtk ...  with --surface-mesh: every frame's melt surface, and
+                                    melt.pvd, the series (or .obj / .ply: --surface-format)
     DIR/paraview/                   melt and mould VTU series with .pvd indexes (post/paraview.py)
     DIR/diagnostic.npz, .png        the state where a run went unstable, suspects marked
     DIR/variant.toml, variant.json, run.log   a sweep variant's case, its record (the key of its
@@ -49,6 +53,9 @@ DIAGNOSTIC_PICTURE = "diagnostic.png"
 RESULT_MAPS = "result_maps.png"
 HISTORY = "history.png"
 SOLIDIFICATION_3D = "result_solidification_3d.png"
+SURFACE_MAPS_3D = "result_surface_3d.png"
+CASTING_SURFACE = "casting_surface.vtk"
+SURFACE = "surface"
 VARIANT_CASE = "variant.toml"
 VARIANT = "variant.json"
 RUN_LOG = "run.log"
@@ -58,7 +65,8 @@ KEY_FRAMES = ("end_of_fill", "mid_solidification", "last")
 # what a run writes into its folder: cleared by --overwrite (nothing else there is touched,
 # except the videos and PNG folders, <mode>.mp4 and png_<mode>/)
 RUN_OUTPUTS = (FRAMES, CHECKPOINTS, PARAVIEW, MANIFEST, SUMMARY, FILL_MAP, RESOLVED_CASE,
-               DIAGNOSTIC, DIAGNOSTIC_PICTURE, RESULT_MAPS, HISTORY, SOLIDIFICATION_3D)
+               DIAGNOSTIC, DIAGNOSTIC_PICTURE, RESULT_MAPS, HISTORY, SOLIDIFICATION_3D,
+               SURFACE_MAPS_3D, CASTING_SURFACE, SURFACE)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes):
@@ -133,6 +141,18 @@ class RunFolder:
     @property
     def checkpoints_dir(self) -> Path:
         return self.path / CHECKPOINTS
+
+    @property
+    def surface_dir(self) -> Path:
+        return self.path / SURFACE
+
+    @property
+    def casting_surface_path(self) -> Path:
+        return self.path / CASTING_SURFACE
+
+    @property
+    def surface_maps_picture(self) -> Path:
+        return self.path / SURFACE_MAPS_3D
 
     @property
     def paraview_dir(self) -> Path:
@@ -260,14 +280,17 @@ class RunFolder:
 
     def sizes(self) -> dict:
         """Bytes in the folder, in all and by part: frames, videos (*.mp4), pngs (png_*/),
-        paraview, checkpoints and other (run.json, summary, pictures, fill map, ...)."""
-        parts = dict.fromkeys(("frames", "videos", "pngs", "paraview", "checkpoints", "other"), 0)
+        paraview, surfaces (surface/ and casting_surface.vtk), checkpoints and other (run.json,
+        summary, pictures, fill map, ...)."""
+        parts = dict.fromkeys(("frames", "videos", "pngs", "paraview", "surfaces", "checkpoints",
+                               "other"), 0)
         for p in self.path.rglob("*"):
             if not p.is_file() or p.is_symlink():
                 continue
             top = p.relative_to(self.path).parts[0]
             part = ("frames" if top == FRAMES else "paraview" if top == PARAVIEW
                     else "checkpoints" if top == CHECKPOINTS
+                    else "surfaces" if top in (SURFACE, CASTING_SURFACE)
                     else "pngs" if top.startswith("png_") and top != p.name
                     else "videos" if top == p.name and p.suffix == ".mp4" else "other")
             parts[part] += p.stat().st_size

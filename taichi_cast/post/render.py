@@ -714,8 +714,8 @@ def choose_style(style: str, ren: "Renderer", snap: dict, mode: str, scale, lut,
     render_snapshot(*args, style="surface", smoothing_ratio=smoothing_ratio)
     cost = time.perf_counter() - t0
     if cost <= SURFACE_BUDGET_S:
-        return "surface", (f"auto: 3D, {cost:.2f} s per frame at {n_melt} melt particles "
-                           f"(budget {SURFACE_BUDGET_S} s)")
+        return "surface", (f"auto: 3D, {cost:.2f} s per frame at {n_melt} melt particles, "
+                           f"within the {SURFACE_BUDGET_S} s budget")
     return "particles", (f"auto: the surface costs {cost:.2f} s per frame at {n_melt} melt "
                          f"particles, over the {SURFACE_BUDGET_S} s budget")
 

@@ -198,6 +198,8 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
             img = ren.render(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, cam,
                              mesh=(surf.vertices, surf.triangles, colours, surf.normals))
             lines = [f"{case['name']}: {label}", f"casting surface, {view}"]
+            if not np.isfinite(v).any():
+                lines.append("not reached in this run")
             if key == "t_solid" and last:
                 t_end = sol.get("time_to_full_solidification_s")
                 lines.append("+ hot spot: last to freeze"

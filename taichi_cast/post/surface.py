@@ -149,7 +149,7 @@ def melt_values(snap: dict, fill_map: dict | None) -> dict:
 
 
 def write_mesh(surf: MeltSurface, path, fmt: str = "vtk"):
-    """One surface as VTK (legacy, binary, with every point value: ParaView), PLY (with the
+    """One surface as VTK (legacy 4.2, binary, with every point value: ParaView), PLY (with the
     values as vertex properties: Blender, MeshLab) or OBJ (geometry and normals)."""
     import meshio
     if fmt not in MESH_FORMATS:
@@ -161,7 +161,9 @@ def write_mesh(surf: MeltSurface, path, fmt: str = "vtk"):
     mesh = meshio.Mesh(surf.vertices.astype(np.float64), [("triangle", surf.triangles)],
                        point_data=point_data)
     kwargs = {"binary": True} if fmt in ("vtk", "ply") else {}
-    meshio.write(str(path), mesh, file_format={"vtk": "vtk", "obj": "obj", "ply": "ply"}[fmt],
+    # legacy VTK 4.2: what every ParaView reads, and meshio writes a frame with no melt yet in
+    # it (an empty mesh) there, where its 5.1 writer fails
+    meshio.write(str(path), mesh, file_format={"vtk": "vtk42", "obj": "obj", "ply": "ply"}[fmt],
                  **kwargs)
 
 

@@ -85,17 +85,23 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
                         fov_deg=r.fov_deg)
     for mode in dict.fromkeys(r.modes):
         info = render_run(out, mode, camera=camera, size=tuple(r.size), fps=r.fps, png=r.png,
-                          arch=arch, clip=r.clip)
+                          arch=arch, clip=r.clip, style=r.style)
         info["bytes"] = os.path.getsize(info["video"])
         done["videos"][mode] = info
         if not quiet:
             print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
-                  f"{info['ms_per_frame']:.0f} ms per frame", file=sys.stderr)
-    from ..post.results import history_plot, result_maps, solidification_view
+                  f"{info['ms_per_frame']:.0f} ms per frame, the melt as {info['style']} "
+                  f"({info['style_reason']})", file=sys.stderr)
+    from ..post.results import history_plot, result_maps, solidification_view, surface_maps
     done["pictures"] = [result_maps(out), history_plot(out)]
-    view = solidification_view(out, size=tuple(r.size), arch=arch)
-    if view:
-        done["pictures"].append(view)
+    for view in (solidification_view(out, size=tuple(r.size), arch=arch),
+                 surface_maps(out, size=tuple(r.size), arch=arch)):
+        if view:
+            done["pictures"].append(view)
+    from ..post.surface import casting_surface, export_surfaces
+    done["casting_surface"] = casting_surface(out)          # 3D runs; None in 2D
+    if r.surface_mesh and done["casting_surface"]:
+        done["surfaces"] = export_surfaces(out, r.surface_format)
     if r.paraview:
         from ..post.paraview import export_run
         t1 = time.perf_counter()
