@@ -130,7 +130,8 @@ def run_render_bench(particles: int = 200_000, size=(1280, 720), frames: int = 1
     lattice, a quarter of it hot) seen by the iso camera, colours from the temperature map.
     style 'surface': the block's surface reconstructed each frame (post/surface.py, as a 3D
     run's frames are) and drawn as triangles, the two timed apart."""
-    from .post.render import Renderer, camera_preset, colour_map, value_colours
+    from .post.colours import colour_map, value_colours
+    from .post.render import Renderer, camera_preset
     if style not in ("particles", "surface"):
         raise ValueError(f"render style '{style}' is unknown: choose particles or surface")
 

@@ -457,7 +457,7 @@ def cmd_view(args) -> int:
 
 def cmd_render(args) -> int:
     from .post.folder import RunFolder
-    from .post.render import render_run
+    from .post.pictures import render_run
 
     w, h = _size(args.size)
     out = Path(args.outdir)

@@ -299,7 +299,8 @@ class ViewerController:
         status and colour bar overlaid."""
         if self._image is not None:
             return self._image
-        from .post.render import CMAPS, LABELS, colour_map, overlay, render_snapshot, scale_for
+        from .post.colours import CMAPS, LABELS, colour_map, overlay, scale_for
+        from .post.pictures import render_snapshot
         snap = self.sim.snapshot()
         case = self.case.to_dict()
         if self.mode == "fill":
@@ -330,7 +331,7 @@ class ViewerController:
         return str(path)
 
     def toggle_recording(self, path: str | Path | None = None):
-        from .post.render import VideoWriter
+        from .post.pictures import VideoWriter
         if self.recording is not None:
             self.recording.close()
             self.message = f"saved {self.recording.path} ({self.recording.frames} frames)"

@@ -48,7 +48,7 @@ def test_frames_are_compressed_and_read_back(run):
 def test_the_key_frames_only_are_pngs_by_default(run):
     import imageio.v2 as iio
 
-    from taichi_cast.post.render import render_run
+    from taichi_cast.post.pictures import render_run
     m = run.manifest()
     video = m["render"]["videos"]["temperature"]
     keys = video["key_frames"]

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from taichi_cast.post.render import (BACKGROUND, Camera, Renderer, colour_map, particle_colours,
-                                  render_run)
+from taichi_cast.post.colours import colour_map, particle_colours
+from taichi_cast.post.pictures import render_run
+from taichi_cast.post.render import BACKGROUND, Camera, Renderer
 
 W, H = 64, 48
 
@@ -130,7 +131,7 @@ def test_render_cli_checks_its_input(tmp_path):
 
 
 def test_a_clip_plane_removes_the_mould_on_its_side():
-    from taichi_cast.post.render import clip_mould
+    from taichi_cast.post.pictures import clip_mould
     pts = np.array([[0.0, -0.1, 0.0], [0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
     kind = np.array([1, 1, 0])                    # two mould particles, one melt
     keep = clip_mould(pts, kind, [0.0, 0.0, 0.0], [0.0, -1.0, 0.0])

@@ -1,4 +1,4 @@
-"""The melt as a surface (post/surface.py, splashsurf) and its drawing (post/render.py): closed
+"""The melt as a surface (post/surface.py, splashsurf) and its drawing (post/render.py, post/pictures.py): closed
 surfaces of the particles' own volume, values carried onto the vertices, triangles rasterised
 where they are, and frames that change only where the melt is."""
 import numpy as np
@@ -8,8 +8,9 @@ pytest.importorskip("pysplashsurf", reason="the surface style needs pysplashsurf
 
 from taichi_cast.kinds import FLUID, WALL                      # noqa: E402
 from taichi_cast.post import surface                          # noqa: E402
-from taichi_cast.post.render import (BACKGROUND, Camera, Renderer, colour_map,  # noqa: E402
-                                     render_snapshot)
+from taichi_cast.post.colours import colour_map                 # noqa: E402
+from taichi_cast.post.pictures import render_snapshot          # noqa: E402
+from taichi_cast.post.render import BACKGROUND, Camera, Renderer  # noqa: E402
 
 DX = 0.004
 
@@ -223,3 +224,17 @@ def test_the_render_command_writes_a_mesh_per_frame(poured, fmt, capsys):
         rows = [(float(d.get("timestep")), d.get("file")) for d in sets]
         assert [f for _, f in rows] == [m.name for m in meshes]
         assert np.allclose([t for t, _ in rows], poured.frame_times())
+
+
+def test_a_surface_splashsurf_stops_on_is_made_with_the_level_nudged():
+    """splashsurf 0.14 fails ('marching cubes ... This is a bug') where grid values land on the
+    iso level exactly: a lattice slab on cubes of one spacing at iso 0.6350216 does, every time.
+    The pipeline nudges the level by 1e-4 and gets the surface."""
+    n_deep = 12
+    pts = _lattice((14, 14, n_deep)) / DX - np.array([0.0, 0.0, n_deep])   # dx = 1
+    iso = 0.6350216297567426
+    with pytest.raises(RuntimeError):
+        surface._splashsurf(pts, 1.0, 1.3, iso, None, 0, True, cube_per_spacing=1.0)
+    mesh, _ = surface._pipeline(pts, 1.0, 1.3, iso, smoothing_iters=0, cube_per_spacing=1.0)
+    top = np.asarray(mesh.mesh.vertices)
+    assert len(top) and abs(np.median(top[top[:, 2] > -2, 2])) < 0.1

@@ -266,7 +266,7 @@ class Output(_Strict):
 
 
 class Render(_Strict):
-    """Pictures and videos written at the end of `taichi-cast run` (taichi_cast/post/render.py)."""
+    """Pictures and videos written at the end of `taichi-cast run` (taichi_cast/post/pictures.py)."""
     enabled: bool = Field(True, description="render when the run ends (--no-render skips it)")
     size: list[int] = Field([1280, 720], description="[width, height] in pixels, even")
     camera: Literal["iso", "front", "side", "top", "custom"] = Field(

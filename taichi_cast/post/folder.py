@@ -13,7 +13,7 @@
                                     time, defect flags with where, particles, steps, wall time
     DIR/checkpoints/checkpoint_00012.npz   the whole state at a frame, for --resume (the last
                                     two kept; run/checkpoint.py)
-    DIR/<mode>.mp4, DIR/png_<mode>/ the [render] videos and their PNGs (post/render.py), one per
+    DIR/<mode>.mp4, DIR/png_<mode>/ the [render] videos and their PNGs (post/pictures.py), one per
                                     mode: by default only the key frames (KEY_FRAMES:
                                     end_of_fill.png, mid_solidification.png, last.png), with
                                     [render] png = "all" every frame (frame_00000.png ...)

@@ -14,7 +14,7 @@ from .folder import RunFolder
 def _tile_label(img: np.ndarray, lines: list[str]) -> np.ndarray:
     from PIL import Image, ImageDraw
 
-    from .render import text_lines
+    from .colours import text_lines
     pil = Image.fromarray(img)
     text_lines(ImageDraw.Draw(pil), lines, max(11, img.shape[0] // 18), spacing=1.25)
     return np.asarray(pil)
@@ -30,8 +30,9 @@ def make_montage(folders: list[Path], labels: list[dict], out: Path, mode: str =
     """OUT/montage.png (every run's last frame) and OUT/montage.mp4 (the runs over time: each
     tile shows its latest frame at or before the montage's time and holds its last one when its
     run ended sooner). labels: per run, {parameter: value}."""
-    from .render import (CMAPS, LABELS, Camera, Renderer, VideoWriter, camera_preset,
-                           colour_map, lift, overlay, render_snapshot, scale_for)
+    from .colours import CMAPS, LABELS, colour_map, overlay, scale_for
+    from .pictures import VideoWriter, render_snapshot
+    from .render import Camera, Renderer, camera_preset, lift
 
     t_start = time.perf_counter()
     out = Path(out)

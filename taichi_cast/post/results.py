@@ -108,7 +108,9 @@ def result_maps(run_dir, picture=None) -> str:
 def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | None:
     """3D runs: the melt coloured by when it became solid, iso view with the near half of the
     mould cut away, the last region to freeze in the colour bar's bright end."""
-    from .render import (Renderer, camera_preset, colour_map, cutaway, lift, overlay)
+    from .colours import colour_map, overlay
+    from .pictures import cutaway
+    from .render import Renderer, camera_preset, lift
 
     run = RunFolder(run_dir)
     snap = run.frame(-1)
@@ -152,11 +154,9 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
     or without pysplashsurf."""
     from PIL import Image, ImageDraw
 
-    from .render import Camera, Renderer, colour_map, overlay, value_colours
-    try:
-        from .surface import reconstruct
-    except ImportError:
-        return None
+    from .colours import colour_map, overlay, value_colours
+    from .render import Camera, Renderer
+    from .surface import SurfaceError, reconstruct
     run = RunFolder(run_dir)
     if not run.has_frames() or run.frame(-1, ("x",))["x"].shape[1] != 3:
         return None
@@ -173,7 +173,10 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
         # never reached / not yet solid: the scale's top (latest), so it reads as 'last'
         top = float(np.nanmax(v)) if np.isfinite(v).any() else 0.0
         values[key] = np.where(np.isfinite(v), v, top)
-    surf = reconstruct(maps["x"], dx, ratio, values)
+    try:
+        surf = reconstruct(maps["x"], dx, ratio, values)
+    except (SurfaceError, ImportError):     # no surface here (or no pysplashsurf): no picture
+        return None
     if surf.empty:
         return None
     w, h = size

@@ -53,8 +53,34 @@ class MeltSurface:
         return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
 
+class SurfaceError(RuntimeError):
+    """splashsurf could not reconstruct a surface from these particles."""
+
+
+ISO_NUDGE = 1e-4    # relative: moves a face by some 1e-4 dx
+
+
 def _pipeline(points: np.ndarray, dx: float, smoothing_ratio: float, iso: float,
-              attributes: dict | None = None, smoothing_iters: int = SMOOTHING_ITERS):
+              attributes: dict | None = None, smoothing_iters: int = SMOOTHING_ITERS,
+              cube_per_spacing: float = CUBE_PER_SPACING):
+    """splashsurf's pipeline. splashsurf 0.14 stops ('marching cubes ... triangle connectivity
+    error ... This is a bug') where grid values fall exactly on the iso level, which a lattice
+    of particles on a grid aligned with it can do (a 14 x 14 x 12 lattice slab, cubes of one
+    spacing, iso 0.6350216: every time); the level nudged by ISO_NUDGE then works, so that is
+    tried next, then one global grid instead of its subdomains."""
+    tries = ((iso, True), (iso * (1 + ISO_NUDGE), True), (iso * (1 - ISO_NUDGE), False))
+    for level, subdomains in tries:
+        try:
+            return _splashsurf(points, dx, smoothing_ratio, level, attributes, smoothing_iters,
+                               subdomains, cube_per_spacing)
+        except RuntimeError as err:
+            first = str(err).strip().splitlines()
+    raise SurfaceError(f"splashsurf found no surface for {len(points)} particles "
+                       f"({first[0] if first else 'no message'})")
+
+
+def _splashsurf(points, dx, smoothing_ratio, iso, attributes, smoothing_iters, subdomains,
+                cube_per_spacing=CUBE_PER_SPACING):
     import pysplashsurf
     radius = 0.5 * dx
     return pysplashsurf.reconstruction_pipeline(
@@ -62,12 +88,12 @@ def _pipeline(points: np.ndarray, dx: float, smoothing_ratio: float, iso: float,
         attributes_to_interpolate=attributes or {},
         particle_radius=radius, rest_density=1000.0,
         smoothing_length=2.0 * smoothing_ratio,
-        cube_size=2.0 * CUBE_PER_SPACING,
+        cube_size=2.0 * cube_per_spacing,
         iso_surface_threshold=iso,
         mesh_smoothing_iters=smoothing_iters, mesh_smoothing_weights=smoothing_iters > 0,
         normals_smoothing_iters=NORMAL_SMOOTHING_ITERS if smoothing_iters > 0 else None,
         mesh_cleanup=True, compute_normals=True, multi_threading=True,
-        subdomain_grid=True, subdomain_grid_auto_disable=True)
+        subdomain_grid=subdomains, subdomain_grid_auto_disable=True)
 
 
 def _face_offset(smoothing_ratio: float, iso: float) -> float:
@@ -138,7 +164,7 @@ MESH_FORMATS = ("vtk", "obj", "ply")
 def melt_values(snap: dict, fill_map: dict | None) -> dict:
     """The per-particle values a melt surface carries: T (C), fs, fill time (s: when melt first
     reached the particle's cell, -1 never) and t_solid (s, -1 not yet)."""
-    from .render import mode_values
+    from .colours import mode_values
     out = {"T": np.asarray(snap["T"], np.float64), "fs": np.asarray(snap["fs"], np.float64)}
     fill = mode_values(snap, "fill", fill_map) if fill_map is not None else None
     out["fill_time"] = (np.asarray(fill, np.float64) if fill is not None
@@ -197,9 +223,14 @@ def export_surfaces(run_dir, fmt: str = "vtk") -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     written, times, recon = [], [], 0.0
+    failed = 0
     for f in frames:
         snap = run.read_frame(f)
-        surf = _melt_surface(snap, dx, ratio, fill_map)
+        try:
+            surf = _melt_surface(snap, dx, ratio, fill_map)
+        except SurfaceError:                 # an empty mesh keeps the series on its frames
+            failed += 1
+            surf = reconstruct(np.zeros((0, 3)), dx, ratio)
         recon += surf.seconds
         path = out / f"melt_{len(written):05d}.{fmt}"
         write_mesh(surf, path, fmt)
@@ -215,7 +246,7 @@ def export_surfaces(run_dir, fmt: str = "vtk") -> dict:
                   for p, t in zip(written, times)]
         lines += ["  </Collection>", "</VTKFile>", ""]
         series.write_text("\n".join(lines))
-    return {"folder": str(out), "meshes": len(written), "format": fmt,
+    return {"folder": str(out), "meshes": len(written), "format": fmt, "failed": failed,
             "series": str(series) if series else None,
             "seconds": time.perf_counter() - t0, "reconstruct_s": recon,
             "bytes": sum(p.stat().st_size for p in out.iterdir())}
@@ -232,8 +263,11 @@ def casting_surface(run_dir) -> str | None:
     if snap["x"].shape[1] != 3:
         return None
     case = run.resolved_case()
-    surf = _melt_surface(snap, float(case["sph"]["spacing"]),
-                         float(case["sph"].get("smoothing_ratio", 1.3)), run.fill_map())
+    try:
+        surf = _melt_surface(snap, float(case["sph"]["spacing"]),
+                             float(case["sph"].get("smoothing_ratio", 1.3)), run.fill_map())
+    except SurfaceError:
+        return None
     if surf.empty:
         return None
     write_mesh(surf, run.casting_surface_path, "vtk")

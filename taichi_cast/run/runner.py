@@ -74,7 +74,7 @@ def summary(manifest: dict) -> dict:
 def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False) -> dict:
     """The case's [render]: one video (and PNGs) per colour mode, the result pictures and the
     ParaView series, from the frames just written; timings and file sizes for run.json."""
-    from ..post.render import render_run
+    from ..post.pictures import render_run
     r = case.render
     done = {"videos": {}, "paraview": None}
     t0 = time.perf_counter()
