@@ -46,6 +46,11 @@ class Material:
     solidus: float | None = None         # deg C
     latent_heat: float = 0.0             # J/kg
     critical_solid_fraction: float = 0.25  # f_s at which a melt particle becomes rigid
+    # volume lost from liquidus to solidus, 1 - rho_l(T_l) / rho_s(T_s) (0: none, not analysed)
+    solidification_shrinkage: float = 0.0
+    # f_s up to which liquid still flows to feed shrinkage (mass feeding); beyond it a region is
+    # cut off (analysis/feeding.py)
+    feeding_solid_fraction: float = 0.7
     sources: dict = field(default_factory=dict, compare=False)
 
     def with_overrides(self, **overrides) -> "Material":
@@ -77,6 +82,12 @@ class Material:
             out.append(f"viscosity = {self.viscosity}: must be >= 0 Pa s")
         if not self.latent_heat >= 0:
             out.append(f"latent_heat = {self.latent_heat}: must be >= 0 J/kg")
+        if not 0.0 <= self.solidification_shrinkage < 0.5:
+            out.append(f"solidification_shrinkage = {self.solidification_shrinkage}: the volume "
+                       f"fraction lost from liquidus to solidus, in [0, 0.5) (A356 0.054)")
+        if not 0.0 < self.feeding_solid_fraction <= 1.0:
+            out.append(f"feeding_solid_fraction = {self.feeding_solid_fraction}: must be in "
+                       f"(0, 1]; about 0.7 for mass feeding in aluminium alloys")
         if not 0.0 < self.critical_solid_fraction <= 1.0:
             out.append(f"critical_solid_fraction = {self.critical_solid_fraction}: must be in "
                        f"(0, 1]; about 0.2-0.3 for aluminium alloys")
@@ -165,6 +176,8 @@ def temperature_and_solid_fraction(law: PhaseLaw, H):
 
 # Sources of the thermal values not in shared/reference.
 _WATER = "liquid water at 20 C and ice at 0 C: CRC Handbook of Chemistry and Physics"
+_FEEDING = ("the end of mass feeding, f_s about 0.6-0.7 in Al alloys and steels (Campbell, "
+            "'Castings', 2nd ed., ch. 7, the five feeding mechanisms); 0.7 taken")
 _COHERENCY_AL = ("dendrite coherency of Al-Si alloys at f_s about 0.2-0.3 (Arnberg, Chai & "
                  "Backerud 1993, Mater. Sci. Eng. A 173:101)")
 
@@ -183,6 +196,7 @@ PRESETS: dict[str, Material] = {
         name="a356", density=2398.8, viscosity=1.3e-3, conductivity=85.7,
         specific_heat=1160.0, conductivity_solid=169.8, specific_heat_solid=963.0,
         liquidus=615.49, solidus=557.28, latent_heat=389000.0, critical_solid_fraction=0.25,
+        solidification_shrinkage=0.0541, feeding_solid_fraction=0.7,
         sources={
             "density": "wwarriner a356.txt: 2398.8 kg/m3 liquid at 700 C",
             "viscosity": "1.0-1.4 mPa s for Al near Tm (review 'The viscosity of aluminium and its "
@@ -194,12 +208,15 @@ PRESETS: dict[str, Material] = {
             "liquidus, solidus": "wwarriner a356.txt: 615.49 C (fs=0), 557.28 C (fs=1)",
             "latent_heat": "SubsTech 356.0: 3.89e5 J/kg",
             "critical_solid_fraction": _COHERENCY_AL,
+            "solidification_shrinkage": "wwarriner a356.txt: rho 2426.6 kg/m3 at the liquidus "
+                                        "(615.49 C), 2565.5 at the solidus (557.28 C): 5.41 %",
+            "feeding_solid_fraction": _FEEDING,
         },
     ),
     "wcb_steel": Material(
         name="wcb_steel", density=6957.0, viscosity=6.0e-3, conductivity=35.4,
         specific_heat=826.0, liquidus=1525.0, solidus=1480.0, latent_heat=185000.0,
-        critical_solid_fraction=0.3,
+        critical_solid_fraction=0.3, solidification_shrinkage=0.0412, feeding_solid_fraction=0.7,
         sources={
             "density, conductivity, specific_heat, liquidus, solidus":
                 "wwarriner wcb.txt (liquid at 1600 C)",
@@ -209,6 +226,9 @@ PRESETS: dict[str, Material] = {
             "viscosity": "about 5-6 mPa s for liquid carbon steel near its liquidus "
                          "(typical handbook value; no row in shared/reference)",
             "critical_solid_fraction": "not in the reference: 0.3, the upper end quoted for alloys",
+            "solidification_shrinkage": "wwarriner wcb.txt: rho 7017.7 kg/m3 at 1525 C, 7319.7 "
+                                        "at 1480 C: 4.12 %",
+            "feeding_solid_fraction": _FEEDING,
         },
     ),
     "grey_iron": Material(

@@ -81,6 +81,12 @@ class MaterialSpec(_Strict):
     latent_heat: Optional[float] = Field(None, description="J/kg")
     critical_solid_fraction: Optional[float] = Field(
         None, description="f_s at which a melt particle touching solid becomes rigid")
+    solidification_shrinkage: Optional[float] = Field(
+        None, description="volume fraction lost from liquidus to solidus, 1 - rho_l / rho_s "
+                          "(A356 0.054; 0: no shrinkage analysis)")
+    feeding_solid_fraction: Optional[float] = Field(
+        None, description="f_s up to which liquid flows to feed shrinkage (mass feeding, "
+                          "about 0.7); a liquid region beyond it is cut off")
 
     @field_validator("base")
     @classmethod
