@@ -21,16 +21,31 @@ f_s = (H_l - H) / L. Conductivity in the freezing range is k = f_s k_s + (1 - f_
 
 A material without a solidus and liquidus never changes phase: a liquid (for example a
 hypothetical coolant) stays liquid, a mould material stays solid.
+
+Temperature-dependent properties ([thermal] properties = "tables"): a material with a `table`
+(a bundled one, taichi_cast/data/material_tables/, the sourced wwarriner tables, or a file of
+the same tab-separated layout) takes c_p(T), k(T) and f_s(T) from it. H(T) is the integral of
+c_p (an apparent heat capacity that holds the latent heat as its peak over the freezing range)
+from the table's first temperature, exact for c_p linear between the table's temperatures
+(trapezoids), and H is taken linear in T between those nodes, so its inverse T(H), f_s(H) is
+exact on the same nodes (a search and one interpolation, `TableLaw`). Beyond the table, c_p is
+held at its end values. Conduction exchanges H between pairs (eq. 24), so the scheme stays
+conservative whatever k(T) is. Every law, constant or tabulated, can be written as such nodes
+(`nodes()`), which is how the solver takes them when any material has a table.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 ABSOLUTE_ZERO_C = -273.15
 NEVER_MELTS_C = 1.0e6      # solidus/liquidus given to mould materials: always on the solid branch
+TABLE_DIR = Path(__file__).resolve().parent.parent / "data" / "material_tables"
+BUNDLED_TABLES = ("a356", "wcb", "cf3mn", "silica_dry", "sand_const")
+MAX_NODES = 512            # table temperatures kept per material (the solver searches them)
 
 
 @dataclass(frozen=True)
@@ -46,6 +61,9 @@ class Material:
     solidus: float | None = None         # deg C
     latent_heat: float = 0.0             # J/kg
     critical_solid_fraction: float = 0.25  # f_s at which a melt particle becomes rigid
+    # c_p(T), k(T), f_s(T) from this table where [thermal] properties = "tables": a bundled name
+    # (BUNDLED_TABLES) or a path to a file of the same layout
+    table: str | None = None
     # volume lost from liquidus to solidus, 1 - rho_l(T_l) / rho_s(T_s) (0: none, not analysed)
     solidification_shrinkage: float = 0.0
     # f_s up to which liquid still flows to feed shrinkage (mass feeding); beyond it a region is
@@ -148,8 +166,10 @@ def phase_law(mat: Material, as_mould: bool = False) -> PhaseLaw:
 
 
 def enthalpy(law: PhaseLaw, T):
-    """H(T) in J/kg (numpy or float), the piecewise-linear law of the module docstring."""
-    import numpy as np
+    """H(T) in J/kg (numpy or float), the piecewise-linear law of the module docstring (a
+    TableLaw: on its nodes)."""
+    if isinstance(law, TableLaw):
+        return _nodes_enthalpy(law, T)
     T = np.asarray(T, dtype=np.float64)
     width = law.T_l - law.T_s
     mushy_slope = law.c_m + (law.L / width if width > 0 else 0.0)
@@ -161,7 +181,9 @@ def enthalpy(law: PhaseLaw, T):
 
 def temperature_and_solid_fraction(law: PhaseLaw, H):
     """The exact inverse of `enthalpy`: (T, f_s) from H (numpy)."""
-    import numpy as np
+    if isinstance(law, TableLaw):
+        T, fs, _ = _nodes_state(law, H)
+        return T, fs
     H = np.asarray(H, dtype=np.float64)
     H_s, H_l = law.H_s, law.H_l
     if H_l > H_s:
@@ -196,7 +218,7 @@ PRESETS: dict[str, Material] = {
         name="a356", density=2398.8, viscosity=1.3e-3, conductivity=85.7,
         specific_heat=1160.0, conductivity_solid=169.8, specific_heat_solid=963.0,
         liquidus=615.49, solidus=557.28, latent_heat=389000.0, critical_solid_fraction=0.25,
-        solidification_shrinkage=0.0541, feeding_solid_fraction=0.7,
+        solidification_shrinkage=0.0541, feeding_solid_fraction=0.7, table="a356",
         sources={
             "density": "wwarriner a356.txt: 2398.8 kg/m3 liquid at 700 C",
             "viscosity": "1.0-1.4 mPa s for Al near Tm (review 'The viscosity of aluminium and its "
@@ -217,6 +239,7 @@ PRESETS: dict[str, Material] = {
         name="wcb_steel", density=6957.0, viscosity=6.0e-3, conductivity=35.4,
         specific_heat=826.0, liquidus=1525.0, solidus=1480.0, latent_heat=185000.0,
         critical_solid_fraction=0.3, solidification_shrinkage=0.0412, feeding_solid_fraction=0.7,
+        table="wcb",
         sources={
             "density, conductivity, specific_heat, liquidus, solidus":
                 "wwarriner wcb.txt (liquid at 1600 C)",
@@ -246,7 +269,9 @@ PRESETS: dict[str, Material] = {
     ),
     "silica_sand": Material(
         name="silica_sand", density=1520.0, conductivity=0.733, specific_heat=741.0,
-        sources={"density, conductivity, specific_heat": "wwarriner silica_dry.txt at 24-25 C"},
+        table="silica_dry",
+        sources={"density, conductivity, specific_heat": "wwarriner silica_dry.txt at 24-25 C",
+                 "table": "wwarriner silica_dry.txt: c_p 676 (1 C) - 1230 J/kg/K (2000 C)"},
     ),
     "h13_steel": Material(
         name="h13_steel", density=7800.0, conductivity=24.3, specific_heat=460.0,
@@ -290,3 +315,177 @@ def default_interface_htc(mould_preset: str | None, melt: Material) -> tuple[flo
                         "(an uncoated metal mould: about 5000, DoITPoMS)")
     return None, (f"no default for a mould of {mould_preset or 'a custom material'}: perfect "
                   f"contact (set mould.interface_htc)")
+
+
+# ---------------------------------------------------------------- temperature-dependent tables
+class TableError(ValueError):
+    """A material table that cannot be used, with what to fix."""
+
+
+def read_table(name: str, base: Path | None = None) -> dict:
+    """{prop: (T deg C, values)} from a tab-separated table of column pairs `<prop>_t`, `<prop>`
+    (blank cells allowed): a bundled name (BUNDLED_TABLES) or a path (relative to `base`). Plain
+    text parsed as numbers: opening a table never runs code."""
+    path = TABLE_DIR / f"{name}.txt" if name in BUNDLED_TABLES else Path(name)
+    if not path.is_absolute() and name not in BUNDLED_TABLES and base is not None:
+        path = Path(base) / path
+    if not path.is_file():
+        raise TableError(f"material table '{name}': no such file ({path}); give one of the "
+                         f"bundled {', '.join(BUNDLED_TABLES)} or the path of a tab-separated "
+                         f"table with columns cp_t, cp, k_t, k, fs_t, fs (deg C, SI)")
+    lines = [ln.rstrip("\n").split("\t") for ln in path.read_text().splitlines() if ln.strip()]
+    header = [h.strip() for h in lines[0]]
+    out = {}
+    for j, col in enumerate(header):
+        if not col.endswith("_t") or col[:-2] not in header:
+            continue
+        prop, jv = col[:-2], header.index(col[:-2])
+        rows = []
+        for r, cells in enumerate(lines[1:], start=2):
+            a = cells[j].strip() if j < len(cells) else ""
+            b = cells[jv].strip() if jv < len(cells) else ""
+            if not a and not b:
+                continue
+            try:
+                rows.append((float(a), float(b)))
+            except ValueError:
+                raise TableError(f"material table {path.name}, line {r}: '{a}' / '{b}' in "
+                                 f"{col} / {prop} is not a number") from None
+        T, v = (np.array(c, np.float64) for c in zip(*rows)) if rows else (np.zeros(0),) * 2
+        if len(T) < 2 or np.any(np.diff(T) < 0):
+            raise TableError(f"material table {path.name}: {col} needs two or more temperatures "
+                             f"in increasing order")
+        out[prop] = (T, v)
+    if "cp" not in out or "k" not in out:
+        raise TableError(f"material table {path.name} has no cp / k columns (cp_t, cp, k_t, k): "
+                         f"it gives {', '.join(out) or 'none'}")
+    return out
+
+
+@dataclass(frozen=True)
+class TableLaw:
+    """H(T) on nodes (module docstring): T non-decreasing, H increasing, f_s and k at the
+    nodes, c_lo / c_hi the heat capacities beyond the first / last node."""
+    T: tuple
+    H: tuple
+    fs: tuple
+    k: tuple
+    c_lo: float
+    c_hi: float
+
+    def nodes(self) -> "TableLaw":
+        return self
+
+    # the constant law's names, for what reads one (nominal: the solver reads the nodes)
+    @property
+    def c_s(self) -> float:
+        return self.c_lo
+
+    @property
+    def c_l(self) -> float:
+        return self.c_hi
+
+    @property
+    def k_s(self) -> float:
+        return float(self.k[0])
+
+    @property
+    def k_l(self) -> float:
+        return float(self.k[-1])
+
+    @property
+    def T_s(self) -> float:           # solidus: the highest node still fully solid
+        fs = np.asarray(self.fs)
+        solid = np.nonzero(fs >= 1.0)[0]
+        return float(self.T[solid[-1]]) if len(solid) else ABSOLUTE_ZERO_C
+
+    @property
+    def T_l(self) -> float:           # liquidus: the lowest node fully liquid
+        fs = np.asarray(self.fs)
+        liquid = np.nonzero(fs <= 0.0)[0]
+        return float(self.T[liquid[0]]) if len(liquid) else NEVER_MELTS_C
+
+    @property
+    def H_s(self) -> float:
+        return float(enthalpy(self, self.T_s))
+
+    @property
+    def H_l(self) -> float:
+        return float(enthalpy(self, self.T_l))
+
+    @property
+    def c_min(self) -> float:
+        T, H = np.asarray(self.T), np.asarray(self.H)
+        dT = np.diff(T)
+        slopes = np.diff(H)[dT > 0] / dT[dT > 0]
+        return float(min([self.c_lo, self.c_hi, *slopes]))
+
+    @property
+    def k_max(self) -> float:
+        return float(np.max(self.k))
+
+
+def table_law(mat: Material, as_mould: bool = False, base: Path | None = None) -> TableLaw:
+    """The nodes of `mat`'s table (read_table): every table temperature of cp, k and (for a
+    melt) fs, at most MAX_NODES of them; a mould never melts (f_s = 1 throughout)."""
+    tab = read_table(mat.table, base)
+    cp_T, cp = tab["cp"]
+    k_T, k = tab["k"]
+    solidifies = mat.solidifies and not as_mould and "fs" in tab
+    parts = [cp_T, k_T] + ([tab["fs"][0]] if solidifies else [])
+    T = np.unique(np.concatenate(parts))
+    if len(T) > MAX_NODES:                  # thin evenly, keeping both ends
+        T = T[np.unique(np.linspace(0, len(T) - 1, MAX_NODES).round().astype(int))]
+    c = np.interp(T, cp_T, cp)
+    if np.any(c <= 0):
+        raise TableError(f"material table '{mat.table}': cp must be positive")
+    H = np.concatenate([[0.0], np.cumsum(0.5 * (c[1:] + c[:-1]) * np.diff(T))]) + c[0] * T[0]
+    fs = (np.interp(T, *tab["fs"]) if solidifies else
+          np.full(len(T), 1.0 if (as_mould or mat.solidifies) else 0.0))
+    if solidifies and np.any(np.diff(fs) > 1e-12):
+        raise TableError(f"material table '{mat.table}': fs must not rise with temperature")
+    return TableLaw(tuple(T), tuple(H), tuple(np.clip(fs, 0.0, 1.0)),
+                    tuple(np.interp(T, k_T, k)), float(c[0]), float(c[-1]))
+
+
+def law_nodes(law) -> TableLaw:
+    """Any law as nodes: a TableLaw as it is; the constant law (PhaseLaw) exactly, as the
+    piecewise-linear H(T) it is (solidus and liquidus nodes, c_s below, c_l above; a pure metal
+    two nodes at one temperature)."""
+    if isinstance(law, TableLaw):
+        return law
+    T = (law.T_s, law.T_l)
+    H = (law.H_s, law.H_l)
+    if law.T_s >= NEVER_MELTS_C or law.T_l <= ABSOLUTE_ZERO_C or law.H_l <= law.H_s:
+        # never changes phase: one straight line through (0, 0)
+        fs = 1.0 if law.T_s >= NEVER_MELTS_C else 0.0
+        c = law.c_s if fs == 1.0 else law.c_l
+        return TableLaw((0.0, 1.0), (0.0, c), (fs, fs), (law.k_s if fs else law.k_l,) * 2, c, c)
+    return TableLaw(T, H, (1.0, 0.0), (law.k_s, law.k_l), law.c_s, law.c_l)
+
+
+def _nodes_enthalpy(law: TableLaw, T):
+    T = np.asarray(T, dtype=np.float64)
+    Tn, Hn = np.asarray(law.T), np.asarray(law.H)
+    # the last node at or below T (the liquid side of a pure metal's two nodes at T_m)
+    i = np.clip(np.searchsorted(Tn, T, side="right") - 1, 0, len(Tn) - 2)
+    w = np.where(Tn[i + 1] > Tn[i], (T - Tn[i]) / np.where(Tn[i + 1] > Tn[i],
+                                                           Tn[i + 1] - Tn[i], 1.0), 1.0)
+    H = Hn[i] + w * (Hn[i + 1] - Hn[i])
+    H = np.where(T < Tn[0], Hn[0] + law.c_lo * (T - Tn[0]), H)
+    return np.where(T > Tn[-1], Hn[-1] + law.c_hi * (T - Tn[-1]), H)
+
+
+def _nodes_state(law: TableLaw, H):
+    """(T, f_s, k) from H on the nodes: the exact inverse of _nodes_enthalpy."""
+    H = np.asarray(H, dtype=np.float64)
+    Tn, Hn = np.asarray(law.T), np.asarray(law.H)
+    fsn, kn = np.asarray(law.fs), np.asarray(law.k)
+    i = np.clip(np.searchsorted(Hn, H, side="right") - 1, 0, len(Hn) - 2)
+    w = np.clip((H - Hn[i]) / (Hn[i + 1] - Hn[i]), 0.0, 1.0)
+    T = Tn[i] + w * (Tn[i + 1] - Tn[i])
+    fs = fsn[i] + w * (fsn[i + 1] - fsn[i])
+    k = kn[i] + w * (kn[i + 1] - kn[i])
+    T = np.where(H < Hn[0], Tn[0] + (H - Hn[0]) / law.c_lo, T)
+    T = np.where(H > Hn[-1], Tn[-1] + (H - Hn[-1]) / law.c_hi, T)
+    return T, fs, k

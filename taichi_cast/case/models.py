@@ -81,6 +81,10 @@ class MaterialSpec(_Strict):
     latent_heat: Optional[float] = Field(None, description="J/kg")
     critical_solid_fraction: Optional[float] = Field(
         None, description="f_s at which a melt particle touching solid becomes rigid")
+    table: Optional[str] = Field(
+        None, description="c_p(T), k(T), f_s(T) table for thermal.properties = 'tables': one of "
+                          "the bundled a356, wcb, cf3mn, silica_dry, sand_const, or the path of "
+                          "a tab-separated file of column pairs cp_t, cp, k_t, k, fs_t, fs")
     solidification_shrinkage: Optional[float] = Field(
         None, description="volume fraction lost from liquidus to solidus, 1 - rho_l / rho_s "
                           "(A356 0.054; 0: no shrinkage analysis)")
@@ -245,6 +249,12 @@ class Thermal(_Strict):
     max_flow_time: Optional[float] = Field(
         None, gt=0.0, description="switch to heat-only at this time even if still moving, s")
     stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
+    properties: Literal["constant", "tables"] = Field(
+        "constant", description="'tables': every material with a `table` (the presets a356, "
+                                "wcb_steel and silica_sand: the sourced wwarriner tables) takes "
+                                "c_p(T), k(T) and f_s(T) from it, the latent heat within c_p "
+                                "(taichi_cast/case/materials.py); 'constant': the constant "
+                                "values and the linear freezing range")
 
 
 class Defects(_Strict):

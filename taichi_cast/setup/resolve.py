@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..case import Case
-from ..errors import ResourceError
-from ..case.materials import PhaseLaw, default_interface_htc, phase_law
+from ..errors import CaseError, ResourceError
+from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc, phase_law,
+                              table_law)
 from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy
 from . import lattice
 from .inflow import plan_inlet
@@ -86,6 +87,7 @@ class Resolved:
     # from the materials (resolve_materials)
     materials: MaterialTable | None = None
     mould_thermal: bool = False        # the mould conducts heat (a [mould] with a material)
+    law_nodes: bool = False            # H(T) laws as node tables (thermal.properties = 'tables')
     solidifying: bool = False          # some melt can freeze
     kd_factor_max: float = 1.0         # largest Krieger-Dougherty viscosity factor
     uniform_mu: bool = True            # one viscosity everywhere: eq. (17) needs no mean
@@ -176,17 +178,28 @@ def resolve_materials(case: Case, res: Resolved):
     mats = case.fluid_materials()
     mould = case.mould if case.mould is not None and case.mould.material is not None else None
     res.mould_thermal = bool(res.thermal_active and mould is not None)
-    laws: list[PhaseLaw] = [phase_law(m) for m in mats]
+    tables = case.thermal.properties == "tables"
+
+    def law_of(m, as_mould=False):
+        if tables and m.table:
+            try:
+                return table_law(m, as_mould=as_mould)
+            except TableError as err:
+                raise CaseError(f"materials.{m.name}: {err}") from None
+        return phase_law(m, as_mould=as_mould)
+    laws: list = [law_of(m) for m in mats]
     rho_th = [m.density for m in mats]
     if mould is not None:
         mmat = case.material(mould.material)
-        laws.append(phase_law(mmat, as_mould=True))
+        laws.append(law_of(mmat, as_mould=True))
         rho_th.append(mmat.density)
     else:
         # no [mould]: adiabatic walls, k = 0 makes every pair conductance with them vanish
         laws.append(PhaseLaw(1000.0, 1000.0, 1000.0, 0.0, 0.0, 1e6, 1e6, 0.0))
         rho_th.append(1.0)
     rho_th = np.array(rho_th)
+    # the solver takes every law as nodes where any is tabulated (thermal.py, `nodes`)
+    res.law_nodes = any(isinstance(law, TableLaw) for law in laws)
     fs_crit = np.array([m.critical_solid_fraction for m in mats] + [1.0])
     res.solidifying = res.thermal_active and any(m.solidifies for m in mats)
     fs_cap = float(np.max(fs_crit[:-1]))
@@ -381,6 +394,7 @@ class Switches:
     thermal_active: bool           # heat is conducted at all
     mould_thermal: bool            # the mould conducts
     solidifying: bool              # melt can freeze (and its viscosity rises)
+    law_nodes: bool                # H(T) on node tables (temperature-dependent properties)
     sps: bool                      # the Smagorinsky eddy viscosity (sph.turbulence = 'sps')
     exterior_mode: int             # the mould's outer surface: 0 adiabatic, 1 fixed, 2 convection
     has_inlet: bool
@@ -399,6 +413,6 @@ class Switches:
             extrapolated_walls=case.sph.boundary == "extrapolated",
             uniform_mu=res.uniform_mu, thermal_active=res.thermal_active,
             mould_thermal=res.mould_thermal, solidifying=res.solidifying,
-            sps=res.sps_coefficient > 0.0,
+            law_nodes=res.law_nodes, sps=res.sps_coefficient > 0.0,
             exterior_mode=exterior, has_inlet=layout.inlet is not None,
             rim_spill=layout.spill.rim_spill, top_open=layout.spill.top_open)

@@ -38,7 +38,7 @@ On Vulkan, Simulation checks the layout it got (`misaligned`).
 import numpy as np
 import taichi as ti
 
-from ..case.materials import enthalpy
+from ..case.materials import enthalpy, law_nodes
 from ..setup.layout import ParticleLayout
 from ..setup.resolve import Resolved
 
@@ -145,8 +145,16 @@ class ParticleFields:
         # H(T) tables in f64 where they meet H
         self.mat = wide_field(aligned_struct(
             cs=ti.f64, cl=ti.f64, Ts=ti.f64, Tl=ti.f64, Hs=ti.f64, Hl=ti.f64,
+            c_lo=ti.f64, c_hi=ti.f64, n_nodes=ti.i32,
             rho0=ti.f32, mu=ti.f32, mu_art=ti.f32, B=ti.f32,
             ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32), (n_mat,))
+        # temperature-dependent laws: H(T) on nodes per material (case/materials.TableLaw), T,
+        # H and f_s in f64 where they meet H, k in f32 as the particles' k
+        self.n_nodes = (max(len(law_nodes(law).T) for law in res.materials.laws)
+                        if res.law_nodes else 2)
+        self.node_T, self.node_H, self.node_fs = (ti.field(ti.f64) for _ in range(3))
+        for fld in (self.node_T, self.node_H, self.node_fs):
+            wide.dense(ti.ij, (n_mat, self.n_nodes)).place(fld)
         # t_heat: the last conduction pass; t_heat_mould: the last that took the mould's pairs
         # among themselves (solver/thermal.py)
         self.clock = wide_field(aligned_struct(t=ti.f64, dt=ti.f64, t_heat=ti.f64,
@@ -168,6 +176,7 @@ class ParticleFields:
         self.outlet_lo = wide_field(pos, (max(n_outlets, 1),))
         self.outlet_hi = wide_field(pos, (max(n_outlets, 1),))
         self.f64_tree = wide.finalize()
+        self.node_k = ti.field(ti.f32, shape=(n_mat, self.n_nodes))
         # inflow: the inlet's in-plane offsets and its current speed
         n_pts = layout.inlet.points if layout.inlet is not None else 1
         self.inlet_offsets = ti.Vector.field(dim, ti.f32, shape=n_pts)
@@ -217,6 +226,21 @@ class ParticleFields:
                 ("ks", [law.k_s for law in laws], f32), ("kl", [law.k_l for law in laws], f32),
                 ("rho_th", mt.rho_th, f32), ("fs_crit", mt.fs_crit, f32)):
             getattr(self.mat, name).from_numpy(np.asarray(vals).astype(dt))
+        nodes = [law_nodes(law) for law in laws]
+        tabs = {k: np.zeros((len(laws), self.n_nodes)) for k in ("T", "H", "fs", "k")}
+        if res.law_nodes:
+            for m, nd in enumerate(nodes):
+                for key in tabs:
+                    vals = np.asarray(getattr(nd, key))
+                    tabs[key][m, :len(vals)] = vals
+                    tabs[key][m, len(vals):] = vals[-1]       # never read: n_nodes bounds it
+        self.node_T.from_numpy(tabs["T"])
+        self.node_H.from_numpy(tabs["H"])
+        self.node_fs.from_numpy(tabs["fs"])
+        self.node_k.from_numpy(tabs["k"].astype(f32))
+        self.mat.n_nodes.from_numpy(np.array([len(nd.T) for nd in nodes], np.int32))
+        self.mat.c_lo.from_numpy(np.array([nd.c_lo for nd in nodes], f64))
+        self.mat.c_hi.from_numpy(np.array([nd.c_hi for nd in nodes], f64))
         H = np.empty(n)
         for k, law in enumerate(laws):
             sel = layout.material == k

@@ -107,16 +107,64 @@ class Thermal:
 
     # ------------------------------------------------------------ H(T), eq. (23)
     @ti.func
+    def _node_below(self, table: ti.template(), m, value):
+        """The last node k (0 .. n-2) of material m with table[m, k] <= value (bisection; the
+        first segment below the table, the last above it)."""
+        lo, hi = 0, self.f.mat.n_nodes[m] - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if table[m, mid] <= value:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    @ti.func
     def enthalpy_of(self, T, m):
         """H(T) of material m (case/materials.enthalpy), f64."""
-        Ts, Tl = self.f.mat.Ts[m], self.f.mat.Tl[m]
-        Hs, Hl = self.f.mat.Hs[m], self.f.mat.Hl[m]
-        H = self.f.mat.cs[m] * T
-        if T >= Tl:
-            H = Hl + self.f.mat.cl[m] * (T - Tl)
-        elif T > Ts:
-            H = Hs + (Hl - Hs) * (T - Ts) / (Tl - Ts)
+        H = ti.cast(0.0, ti.f64)
+        if ti.static(self.sw.law_nodes):
+            # on the nodes (case/materials._nodes_enthalpy), beyond them c_lo / c_hi
+            T0, H0 = self.f.node_T[m, 0], self.f.node_H[m, 0]
+            last = self.f.mat.n_nodes[m] - 1
+            if T < T0:
+                H = H0 + self.f.mat.c_lo[m] * (T - T0)
+            elif T > self.f.node_T[m, last]:
+                H = self.f.node_H[m, last] + self.f.mat.c_hi[m] * (T - self.f.node_T[m, last])
+            else:
+                k = self._node_below(self.f.node_T, m, T)
+                Ta, Tb = self.f.node_T[m, k], self.f.node_T[m, k + 1]
+                Ha, Hb = self.f.node_H[m, k], self.f.node_H[m, k + 1]
+                H = Hb
+                if Tb > Ta:
+                    H = Ha + (Hb - Ha) * (T - Ta) / (Tb - Ta)
+        else:
+            Ts, Tl = self.f.mat.Ts[m], self.f.mat.Tl[m]
+            Hs, Hl = self.f.mat.Hs[m], self.f.mat.Hl[m]
+            H = self.f.mat.cs[m] * T
+            if T >= Tl:
+                H = Hl + self.f.mat.cl[m] * (T - Tl)
+            elif T > Ts:
+                H = Hs + (Hl - Hs) * (T - Ts) / (Tl - Ts)
         return H
+
+    @ti.func
+    def state_on_nodes(self, H, m):
+        """(T, f_s, k) from H on material m's nodes (case/materials._nodes_state): the exact
+        inverse of enthalpy_of there."""
+        k = self._node_below(self.f.node_H, m, H)
+        Ha, Hb = self.f.node_H[m, k], self.f.node_H[m, k + 1]
+        w = ti.min(ti.max((H - Ha) / (Hb - Ha), 0.0), 1.0)
+        T = self.f.node_T[m, k] + w * (self.f.node_T[m, k + 1] - self.f.node_T[m, k])
+        fs = self.f.node_fs[m, k] + w * (self.f.node_fs[m, k + 1] - self.f.node_fs[m, k])
+        cond = self.f.node_k[m, k] + ti.cast(w, ti.f32) * (self.f.node_k[m, k + 1]
+                                                          - self.f.node_k[m, k])
+        last = self.f.mat.n_nodes[m] - 1
+        if H < self.f.node_H[m, 0]:
+            T = self.f.node_T[m, 0] + (H - self.f.node_H[m, 0]) / self.f.mat.c_lo[m]
+        elif H > self.f.node_H[m, last]:
+            T = self.f.node_T[m, last] + (H - self.f.node_H[m, last]) / self.f.mat.c_hi[m]
+        return T, fs, cond
 
     @ti.func
     def temperature_of(self, H, m):
@@ -194,13 +242,19 @@ class Thermal:
 
     @ti.func
     def set_phase(self, i, m, H):
-        """T and f_s from H (eq. 23 inverted), k from f_s."""
-        Tfs = self.temperature_of(H, m)
-        fs = ti.cast(Tfs[1], ti.f32)
+        """T and f_s from H (eq. 23 inverted), k from f_s (on nodes: k(T) of the table)."""
         self.f.state.H[i] = H
-        self.f.state.T[i] = ti.cast(Tfs[0], ti.f32)
-        self.f.state.fs[i] = fs
-        self.f.work.k[i] = fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
+        if ti.static(self.sw.law_nodes):
+            T, fs, cond = self.state_on_nodes(H, m)
+            self.f.state.T[i] = ti.cast(T, ti.f32)
+            self.f.state.fs[i] = ti.cast(fs, ti.f32)
+            self.f.work.k[i] = cond
+        else:
+            Tfs = self.temperature_of(H, m)
+            fs = ti.cast(Tfs[1], ti.f32)
+            self.f.state.T[i] = ti.cast(Tfs[0], ti.f32)
+            self.f.state.fs[i] = fs
+            self.f.work.k[i] = fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
         if not_finite64(H):
             ti.atomic_add(self.f.health.nan_count[None], 1)
 
