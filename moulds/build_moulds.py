@@ -1,4 +1,4 @@
-"""Build five casting geometries as binary STL files (units: millimetres).
+"""Build the casting geometries as binary STL files (units: millimetres).
 
 Each STL is the CASTING itself -- the metal body a foundry user would export
 from CAD: the part plus its gating and risers, as one closed, watertight,
@@ -48,12 +48,20 @@ manifold3d boolean operations and written next to this script:
    36 at z = 62). The cup top at z = 62 is the highest face. The wide sprue (10 spacings at 2 mm)
    is what lets a coarse lattice carry the pour: a 14 mm sprue at 3 mm spacing chokes it.
 
+6. ``feeding_plate.stl`` and ``feeding_plate_riser.stl`` -- the feeding pair (issue 19): a plate
+   100 (x) x 40 (y) x 20 (z) (x 0..100, y 0..40, z 0..20), alone, and with a riser 40 (x) x 40 (y)
+   x 50 (z) standing on its x = 60..100 end (z 20..70, 1 mm into the plate). The plate alone is
+   cast in a closed mould (`opening = "none"`), the riser's top at z = 70 (its highest face) is
+   open. Cut at y = 20 they are the 2D sections of moulds/feeding_plate_2d.toml and
+   feeding_plate_riser_2d.toml.
+
 Round features are regular polygons (48 segments for diameters >= 30 mm, 32
 for the smaller ones), so volumes are slightly below the ideal circular ones.
 
 Run from the repository root (re-runnable; it overwrites the STL files)::
 
-    python moulds/build_moulds.py
+    python moulds/build_moulds.py                  # all of them
+    python moulds/build_moulds.py feeding_plate    # only the bodies named
 
 It re-loads every file with trimesh and prints one line per file (faces,
 watertight, winding consistent, volume in mm^3, bounds in mm, the z of the
@@ -178,6 +186,16 @@ def gravity_plate() -> mf.Manifold:
     return union_all([plate, ingate, sprue, cup])
 
 
+def feeding_plate() -> mf.Manifold:
+    """The plate of the feeding pair, alone: a 100 x 40 x 20 mm block."""
+    return box(0, 100, 0, 40, 0, 20)
+
+
+def feeding_plate_riser() -> mf.Manifold:
+    """The same plate with a 40 x 40 x 50 mm riser on its x = 60..100 end (1 mm into the plate)."""
+    return union_all([feeding_plate(), box(60, 100, 0, 40, 20 - OVERLAP, 70)])
+
+
 def crucible_cup() -> mf.Manifold:
     """Cup-shaped casting: outer cylinder minus the bore (bore cut runs 1 mm past the rim)."""
     outer = vertical_cylinder(0, 0, 0, 40, 50, SEG_LARGE)
@@ -199,6 +217,8 @@ SPECS = [
     Spec("thin_lid", thin_lid, 29.0, (50.0, -45.0)),
     Spec("crucible_cup", crucible_cup, 40.0, (0.0, 0.0)),
     Spec("gravity_plate", gravity_plate, 62.0, (-15.0, 20.0)),
+    Spec("feeding_plate", feeding_plate, 20.0, (50.0, 20.0)),
+    Spec("feeding_plate_riser", feeding_plate_riser, 70.0, (80.0, 20.0)),
 ]
 
 
@@ -237,9 +257,15 @@ def check(spec: Spec, path: Path) -> bool:
     return ok
 
 
-def main() -> int:
+def main(names: list[str]) -> int:
+    unknown = sorted(set(names) - {spec.name for spec in SPECS})
+    if unknown:
+        print(f"unknown: {', '.join(unknown)}; the bodies are "
+              f"{', '.join(spec.name for spec in SPECS)}")
+        return 2
     all_ok = True
-    for spec in SPECS:
+    # names given: only those are written (the others' files stay byte for byte as they are)
+    for spec in (s for s in SPECS if not names or s.name in names):
         solid = spec.build()
         if solid.status() != mf.Error.NoError:
             print(f"{spec.name}: manifold3d error {solid.status()}")
@@ -252,4 +278,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

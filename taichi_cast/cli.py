@@ -285,6 +285,10 @@ def cmd_run(args) -> int:
             c = ", ".join(f"{v:.4g}" for v in sol["last_to_freeze"]["centroid_m"])
             print(f"  all melt solid at t = {sol['time_to_full_solidification_s']:.4g} s; "
                   f"last to freeze around ({c}) m")
+        feeding = m.get("feeding") or {}
+        if feeding.get("analysed"):
+            from .analysis.feeding import summary_line
+            print(f"  {summary_line(feeding)}")
         for row in m.get("profile", [])[:8]:
             print(f"  {row['kernel']:32s} {row['share']:6.1%} {row['calls']:8d} calls "
                   f"{row['mean_ms']:8.3f} ms")

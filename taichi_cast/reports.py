@@ -186,7 +186,8 @@ class Reports:
         inlet brought in."""
         e_in = self.pour.state.e_inflow if self.pour is not None else 0.0
         return summaries.enthalpy_balance(self.total_enthalpy(), self.initial_enthalpy,
-                                          float(self.fields.tally.e_exterior[None]), e_in)
+                                          float(self.fields.tally.e_exterior[None]), e_in,
+                                          float(self.fields.tally.e_surface[None]))
 
     def fluid_mass(self) -> float:
         """Mass of the melt in play: liquid, frozen and in the inlet buffer."""
@@ -230,9 +231,26 @@ class Reports:
         return int((self.props.kind.to_numpy()[:self.n_active] == INLET).sum())
 
     def fill_map(self) -> dict:
-        """The cavity lattice and when each cell first held melt (-1: never), for fill-time maps."""
+        """The cavity lattice, when each cell first held melt (-1: never), for fill-time maps, and
+        the cells open to the atmosphere (open_top)."""
         return {"origin": np.asarray(self.case.domain.lower), "dx": self.res.dx,
-                "cavity": self.cavity_mask, "arrival": self.arrival.to_numpy()}
+                "cavity": self.cavity_mask, "arrival": self.arrival.to_numpy(),
+                "open_top": self.open_top_mask()}
+
+    def open_top_mask(self) -> np.ndarray:
+        """Cavity cells open to the atmosphere from above: an STL mould's opening, or the top row
+        of a box without a lid (the first part of setup/layout.py's vents, without the outlets
+        and a sand wall's permeability: those let air out, not metal in). The feeding analysis
+        (analysis/feeding.py) takes these as the feeders' free surface."""
+        mask = np.zeros(self.cavity_mask.shape, dtype=bool)
+        spill = self.spill
+        if self.mould_sample is not None:
+            mask |= self.mould_sample.opening
+        elif spill.top_open and spill.axis >= 0:
+            sl = [slice(None)] * mask.ndim
+            sl[spill.axis] = -1 if spill.sign > 0 else 0
+            mask[tuple(sl)] = True
+        return mask & self.cavity_mask
 
     def solidification_summary(self, last_fraction: float = 0.02) -> dict:
         """Headline thermal results: time to full solidification and where the melt froze last

@@ -175,6 +175,8 @@ class Simulation(Reports):
     def _reorder(self, n: int):
         self.fields.reorder(n, self.grid.sorted_index)
         self.grid.reset_identity(n)
+        if self.res.thermal_active:
+            self.thermal.refresh_conductivity(n)     # k is per slot (work), not sorted
 
     def check(self):
         """Between steps: the watchdog, the fill, the stage (flow -> heat-only)."""

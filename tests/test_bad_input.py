@@ -196,7 +196,8 @@ def test_an_outlet_no_melt_can_reach_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("value, says", [
-    ('"perfekt"', "give a coefficient in W/m^2/K (a number) or \"perfect\""),
+    ('"perfekt"', "give a coefficient in W/m^2/K (a number), \"perfect\" for perfect contact "
+                  "or a table (al_sand_htc, steel_sand_htc)"),
     ("-5.0", "must be > 0 W/m^2/K"),
     ("0.0", "must be > 0 W/m^2/K")])
 def test_a_bad_interface_coefficient_is_named(value, says):

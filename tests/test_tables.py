@@ -123,3 +123,35 @@ def test_a_cooling_curve_shows_the_eutectic_arrest(cooled):
     assert dwell(tab, 576, 566) > 1.5 * dwell(tab, 600, 590)          # measured 1.7x
     assert dwell(const, 576, 566) < 0.5 * dwell(const, 600, 590)      # measured 0.32x
     assert dwell(tab, 576, 566) > 3.0 * dwell(const, 576, 566)        # measured 4.6x
+
+
+def test_a_temperature_dependent_interface_coefficient_follows_the_melt():
+    """mould.interface_htc = "al_sand_htc" (wwarriner: 400 W/m^2/K to 450 C, 800 from 650 C):
+    melt above 650 C draws exactly what a constant 800 does, and at 620 C (h 740 there, less as
+    the interface cools) less than 800 draws, and more than half of it (h never below 400). Two
+    kernels compiled (each value of a constant h_c is compiled in), three runs of 12 steps."""
+    from taichi_cast import runtime
+    from taichi_cast.simulation import Simulation
+    runtime.init("cpu")
+
+    def heat_out(htc, T_melt):
+        sim = Simulation(load_case(TINY, ['mould.material="silica_sand"', "mould.temperature=20.0",
+                                          f"mould.interface_htc={htc}",
+                                          f"fluid[0].temperature={T_melt}"]))
+        sim.begin()
+        for _ in range(12):
+            sim.step()
+        snap = sim.snapshot()
+        melt = np.isin(snap["kind"], MELT_KINDS)
+        return float(np.sum(snap["mass"][melt] * (H0[T_melt] - snap["H"][melt]))), snap
+
+    H0 = {T: float(enthalpy(phase_law(PRESETS["a356"]), T)) for T in (700.0, 620.0)}
+    hot_table, snap = heat_out('"al_sand_htc"', 700.0)
+    melt = np.isin(snap["kind"], MELT_KINDS)
+    assert snap["T"][melt].min() > 650.0
+    hot_800 = heat_out(800.0, 700.0)[0]
+    assert hot_table == pytest.approx(hot_800, rel=1e-9)
+    # at 620 C against the same run at 700 C: the heat drawn scales with T - T_mould at one h,
+    # so 800's at 620 C is hot_800 * 600 / 680 to within the melt's own cooling
+    table = heat_out('"al_sand_htc"', 620.0)[0]
+    assert 0.5 * hot_800 * 600 / 680 < table < 0.99 * hot_800 * 600 / 680

@@ -226,7 +226,9 @@ def test_melt_freezes_on_cold_plate_and_stops():
     """Frozen particles never move; the melt stops where it froze, short of where the same melt
     spreads without heat transfer."""
     frames = []
-    sim = Simulation(pour_on_plate())
+    # 0.4 s: the front stops at 69 mm by 0.25 s (60 mm by 0.2 s before each slot's k followed
+    # its particle through the reorders: the interface then often conducted with the melt's k)
+    sim = Simulation(pour_on_plate(end_time=0.4))
     sim.run(on_frame=lambda s, k: frames.append(s.snapshot()))
     frozen_at = {}
     for snap in frames:

@@ -5,6 +5,9 @@
                      trapped during the fill, the per-step defect maps) and the defect summary
     defects.py       the lattice analysis under them: melt cells, air regions, misrun regions
     summaries.py     fill, solidification, outflow, stage and enthalpy numbers for run.json
+    feeding.py       feeding and shrinkage porosity over a finished run's frames (issue 19):
+                     liquid regions fed or cut off, the pipe, the porosity per particle;
+                     feeding_report.py its cavities, pipes and the run.json / summary numbers
 
 Monitors are handed the counters, arrays and numbers they judge; none imports or reaches back
 into the Simulation, and each owns (and resets) its own state. Nothing here imports Taichi, and

@@ -25,12 +25,15 @@ def total_enthalpy(H: np.ndarray, m: np.ndarray, kind: np.ndarray, mould_thermal
     return float(np.sum(m * H))
 
 
-def enthalpy_balance(now: float, initial: float, exterior: float, inflow: float) -> dict:
-    """Enthalpy now against the start, plus what crossed the outer surface and what the inlet
-    brought in."""
-    err = now - initial - exterior - inflow
+def enthalpy_balance(now: float, initial: float, exterior: float, inflow: float,
+                     free_surface: float = 0.0) -> dict:
+    """Enthalpy now against the start, plus what crossed the mould's outer surface, what the
+    melt's free surfaces gave the air (thermal.free_surface_loss) and what the inlet brought
+    in."""
+    err = now - initial - exterior - inflow - free_surface
     scale = max(abs(initial) + abs(inflow), 1e-300)
     return {"initial_J": initial, "now_J": now, "through_exterior_J": exterior,
+            "through_free_surface_J": free_surface,
             "poured_in_J": inflow, "imbalance_J": err, "imbalance_relative": err / scale}
 
 

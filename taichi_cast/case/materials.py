@@ -44,7 +44,8 @@ import numpy as np
 ABSOLUTE_ZERO_C = -273.15
 NEVER_MELTS_C = 1.0e6      # solidus/liquidus given to mould materials: always on the solid branch
 TABLE_DIR = Path(__file__).resolve().parent.parent / "data" / "material_tables"
-BUNDLED_TABLES = ("a356", "wcb", "cf3mn", "silica_dry", "sand_const")
+BUNDLED_TABLES = ("a356", "wcb", "cf3mn", "silica_dry", "sand_const", "al_sand_htc",
+                  "steel_sand_htc")
 MAX_NODES = 512            # table temperatures kept per material (the solver searches them)
 
 
@@ -61,6 +62,8 @@ class Material:
     solidus: float | None = None         # deg C
     latent_heat: float = 0.0             # J/kg
     critical_solid_fraction: float = 0.25  # f_s at which a melt particle becomes rigid
+    # total hemispherical emissivity of the melt's free surface ([thermal] free_surface_loss)
+    emissivity: float = 0.0
     # c_p(T), k(T), f_s(T) from this table where [thermal] properties = "tables": a bundled name
     # (BUNDLED_TABLES) or a path to a file of the same layout
     table: str | None = None
@@ -100,6 +103,8 @@ class Material:
             out.append(f"viscosity = {self.viscosity}: must be >= 0 Pa s")
         if not self.latent_heat >= 0:
             out.append(f"latent_heat = {self.latent_heat}: must be >= 0 J/kg")
+        if not 0.0 <= self.emissivity <= 1.0:
+            out.append(f"emissivity = {self.emissivity}: must be in [0, 1] (A356 melt 0.2)")
         if not 0.0 <= self.solidification_shrinkage < 0.5:
             out.append(f"solidification_shrinkage = {self.solidification_shrinkage}: the volume "
                        f"fraction lost from liquidus to solidus, in [0, 0.5) (A356 0.054)")
@@ -198,6 +203,9 @@ def temperature_and_solid_fraction(law: PhaseLaw, H):
 
 # Sources of the thermal values not in shared/reference.
 _WATER = "liquid water at 20 C and ice at 0 C: CRC Handbook of Chemistry and Physics"
+_EMISSIVITY_AL = ("liquid Al-rich alloys: normal spectral emissivity 0.31-0.40 at 940 nm (Brillo "
+                  "et al. 2019, High Temp.-High Press. 48:5-6); a clean aluminium melt's total "
+                  "emissivity is lower, an oxidised one higher: 0.2 taken")
 _FEEDING = ("the end of mass feeding, f_s about 0.6-0.7 in Al alloys and steels (Campbell, "
             "'Castings', 2nd ed., ch. 7, the five feeding mechanisms); 0.7 taken")
 _COHERENCY_AL = ("dendrite coherency of Al-Si alloys at f_s about 0.2-0.3 (Arnberg, Chai & "
@@ -219,6 +227,7 @@ PRESETS: dict[str, Material] = {
         specific_heat=1160.0, conductivity_solid=169.8, specific_heat_solid=963.0,
         liquidus=615.49, solidus=557.28, latent_heat=389000.0, critical_solid_fraction=0.25,
         solidification_shrinkage=0.0541, feeding_solid_fraction=0.7, table="a356",
+        emissivity=0.2,
         sources={
             "density": "wwarriner a356.txt: 2398.8 kg/m3 liquid at 700 C",
             "viscosity": "1.0-1.4 mPa s for Al near Tm (review 'The viscosity of aluminium and its "
@@ -230,6 +239,7 @@ PRESETS: dict[str, Material] = {
             "liquidus, solidus": "wwarriner a356.txt: 615.49 C (fs=0), 557.28 C (fs=1)",
             "latent_heat": "SubsTech 356.0: 3.89e5 J/kg",
             "critical_solid_fraction": _COHERENCY_AL,
+            "emissivity": _EMISSIVITY_AL,
             "solidification_shrinkage": "wwarriner a356.txt: rho 2426.6 kg/m3 at the liquidus "
                                         "(615.49 C), 2565.5 at the solidus (557.28 C): 5.41 %",
             "feeding_solid_fraction": _FEEDING,
@@ -239,7 +249,7 @@ PRESETS: dict[str, Material] = {
         name="wcb_steel", density=6957.0, viscosity=6.0e-3, conductivity=35.4,
         specific_heat=826.0, liquidus=1525.0, solidus=1480.0, latent_heat=185000.0,
         critical_solid_fraction=0.3, solidification_shrinkage=0.0412, feeding_solid_fraction=0.7,
-        table="wcb",
+        table="wcb", emissivity=0.4,
         sources={
             "density, conductivity, specific_heat, liquidus, solidus":
                 "wwarriner wcb.txt (liquid at 1600 C)",
@@ -249,6 +259,8 @@ PRESETS: dict[str, Material] = {
             "viscosity": "about 5-6 mPa s for liquid carbon steel near its liquidus "
                          "(typical handbook value; no row in shared/reference)",
             "critical_solid_fraction": "not in the reference: 0.3, the upper end quoted for alloys",
+            "emissivity": "liquid steel about 0.4 (typical handbook value for a melt surface; "
+                          "no row in shared/reference)",
             "solidification_shrinkage": "wwarriner wcb.txt: rho 7017.7 kg/m3 at 1525 C, 7319.7 "
                                         "at 1480 C: 4.12 %",
             "feeding_solid_fraction": _FEEDING,
@@ -322,7 +334,7 @@ class TableError(ValueError):
     """A material table that cannot be used, with what to fix."""
 
 
-def read_table(name: str, base: Path | None = None) -> dict:
+def read_table(name: str, base: Path | None = None, columns=("cp", "k")) -> dict:
     """{prop: (T deg C, values)} from a tab-separated table of column pairs `<prop>_t`, `<prop>`
     (blank cells allowed): a bundled name (BUNDLED_TABLES) or a path (relative to `base`). Plain
     text parsed as numbers: opening a table never runs code."""
@@ -356,9 +368,11 @@ def read_table(name: str, base: Path | None = None) -> dict:
             raise TableError(f"material table {path.name}: {col} needs two or more temperatures "
                              f"in increasing order")
         out[prop] = (T, v)
-    if "cp" not in out or "k" not in out:
-        raise TableError(f"material table {path.name} has no cp / k columns (cp_t, cp, k_t, k): "
-                         f"it gives {', '.join(out) or 'none'}")
+    missing = [c for c in columns if c not in out]
+    if missing:
+        raise TableError(f"material table {path.name} has no {' / '.join(missing)} column "
+                         f"({', '.join(c + '_t, ' + c for c in missing)}): it gives "
+                         f"{', '.join(out) or 'none'}")
     return out
 
 

@@ -16,6 +16,8 @@ from .base import FACES, SCHEMA_VERSION, _above_absolute_zero, _Strict  # noqa: 
 from .gating import Inlet, Outlet
 from .materials import FLUID_PRESETS, PRESETS, Material, enthalpy, phase_law
 
+INTERFACE_TABLES = ("al_sand_htc", "steel_sand_htc")    # taichi_cast/data/material_tables/
+
 class Domain(_Strict):
     lower: list[float] = Field(description="lower corner of the box the liquid may occupy, m")
     upper: list[float] = Field(description="upper corner, m")
@@ -81,6 +83,9 @@ class MaterialSpec(_Strict):
     latent_heat: Optional[float] = Field(None, description="J/kg")
     critical_solid_fraction: Optional[float] = Field(
         None, description="f_s at which a melt particle touching solid becomes rigid")
+    emissivity: Optional[float] = Field(
+        None, description="total emissivity of the melt's free surface (thermal."
+                          "free_surface_loss), 0-1")
     table: Optional[str] = Field(
         None, description="c_p(T), k(T), f_s(T) table for thermal.properties = 'tables': one of "
                           "the bundled a356, wcb, cf3mn, silica_dry, sand_const, or the path of "
@@ -152,9 +157,12 @@ class Mould(_Strict):
     exterior_temperature: float = Field(20.0, description="ambient / fixed temperature, deg C")
     exterior_htc: Optional[float] = Field(
         None, gt=0, description="W/m^2/K, for exterior = 'convection' (still air ~5-25)")
-    interface_htc: Optional[Union[float, Literal["perfect"]]] = Field(
+    interface_htc: Optional[Union[float, Literal["perfect", "al_sand_htc", "steel_sand_htc"]]] = Field(
         None, description="metal/mould heat-transfer coefficient, W/m^2/K (sand ~400-800, "
-                          "metal dies ~1000-5000), or \"perfect\" for perfect contact; default "
+                          "metal dies ~1000-5000), \"perfect\" for perfect contact, or a "
+                          "temperature-dependent table h(T of the melt) from wwarriner: "
+                          "\"al_sand_htc\" (400 W/m^2/K to 450 C, 800 from 650 C), "
+                          "\"steel_sand_htc\" (104 to 1000 C, 380 at 1200, 940 from 1600); default "
                           "by mould material (silica_sand 500 for aluminium, steel/sand at the "
                           "melt's liquidus for steel and iron; h13_steel 1135), written to "
                           "case.resolved.toml")
@@ -212,9 +220,10 @@ class Mould(_Strict):
     @field_validator("interface_htc", mode="before")
     @classmethod
     def _number_or_perfect(cls, v):
-        if isinstance(v, str) and v != "perfect":
-            raise ValueError(f"give a coefficient in W/m^2/K (a number) or \"perfect\" for "
-                             f"perfect contact, not '{v}'")
+        if isinstance(v, str) and v not in ("perfect",) + INTERFACE_TABLES:
+            raise ValueError(f"give a coefficient in W/m^2/K (a number), \"perfect\" for "
+                             f"perfect contact or a table ({', '.join(INTERFACE_TABLES)}), not "
+                             f"'{v}'")
         return v
 
     @field_validator("interface_htc")
@@ -249,6 +258,14 @@ class Thermal(_Strict):
     max_flow_time: Optional[float] = Field(
         None, gt=0.0, description="switch to heat-only at this time even if still moving, s")
     stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
+    free_surface_loss: bool = Field(
+        False, description="melt on a free surface (not against the mould) loses heat to the "
+                            "ambient: radiation (the material's emissivity) and convection "
+                            "(free_surface_htc), counted in the enthalpy balance")
+    ambient_temperature: float = Field(20.0, description="the air above free surfaces, deg C")
+    free_surface_htc: float = Field(
+        10.0, ge=0.0, description="convection from a free surface to the air, W/m^2/K "
+                                  "(natural convection in air: 5-25, Incropera ch. 9)")
     properties: Literal["constant", "tables"] = Field(
         "constant", description="'tables': every material with a `table` (the presets a356, "
                                 "wcb_steel and silica_sand: the sourced wwarriner tables) takes "

@@ -17,8 +17,10 @@
                                     mode: by default only the key frames (KEY_FRAMES:
                                     end_of_fill.png, mid_solidification.png, last.png), with
                                     [render] png = "all" every frame (frame_00000.png ...)
-    DIR/result_maps.png, history.png, result_solidification_3d.png, result_surface_3d.png
-                                    result pictures (post/results.py)
+    DIR/result_maps.png, history.png, result_solidification_3d.png, result_surface_3d.png,
+    result_porosity.png             result pictures (post/results.py); the last frame also holds
+                                    `porosity` and `pipe` after the feeding analysis
+                                    (analysis/feeding.py)
     DIR/casting_surface.vtk         3D runs: the final casting's surface with its solidification
                                     time, fill time, T and fs per vertex (post/surface.py)
     DIR/surface/melt_00000.vtk ...  with --surface-mesh: every frame's melt surface, and
@@ -51,6 +53,7 @@ PARAVIEW = "paraview"
 DIAGNOSTIC = "diagnostic.npz"
 DIAGNOSTIC_PICTURE = "diagnostic.png"
 RESULT_MAPS = "result_maps.png"
+RESULT_POROSITY = "result_porosity.png"
 HISTORY = "history.png"
 SOLIDIFICATION_3D = "result_solidification_3d.png"
 SURFACE_MAPS_3D = "result_surface_3d.png"
@@ -65,7 +68,7 @@ KEY_FRAMES = ("end_of_fill", "mid_solidification", "last")
 # what a run writes into its folder: cleared by --overwrite (nothing else there is touched,
 # except the videos and PNG folders, <mode>.mp4 and png_<mode>/)
 RUN_OUTPUTS = (FRAMES, CHECKPOINTS, PARAVIEW, MANIFEST, SUMMARY, FILL_MAP, RESOLVED_CASE,
-               DIAGNOSTIC, DIAGNOSTIC_PICTURE, RESULT_MAPS, HISTORY, SOLIDIFICATION_3D,
+               DIAGNOSTIC, DIAGNOSTIC_PICTURE, RESULT_MAPS, RESULT_POROSITY, HISTORY, SOLIDIFICATION_3D,
                SURFACE_MAPS_3D, CASTING_SURFACE, SURFACE)
 
 
@@ -169,6 +172,10 @@ class RunFolder:
     @property
     def result_maps_picture(self) -> Path:
         return self.path / RESULT_MAPS
+
+    @property
+    def porosity_picture(self) -> Path:
+        return self.path / RESULT_POROSITY
 
     @property
     def history_picture(self) -> Path:
@@ -324,6 +331,13 @@ class RunFolder:
         # few hundred steps (0.2-1 s of the demo's step loop, 11 s of the 3D one), so that is
         # about 1 % of the demo's run and 0.4 % of the 3D one (docs/outputs.md)
         atomic_write_npz(self.frame_path(k), snap, compressed=True)
+
+    def update_frame(self, path: str | Path, arrays: dict):
+        """Add or replace arrays of a written frame (the feeding analysis's porosity), keeping
+        every other array; rewritten compressed to a temporary name and renamed, as any frame."""
+        snap = load_npz(path)
+        snap.update(arrays)
+        atomic_write_npz(path, snap, compressed=True)
 
     def write_manifest(self, manifest: dict):
         atomic_write_json(self.manifest_path, manifest)

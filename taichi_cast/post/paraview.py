@@ -10,7 +10,8 @@ the blocks inline (26.6 MB for the demo; 20.7 MB here, the demo folder's target 
     OUTDIR/paraview/mould_00000.vtu ...  the mould particles with their temperature over time
     OUTDIR/paraview/melt.pvd, mould.pvd  the two time series (open them in ParaView)
     OUTDIR/paraview/results.vtu          the result maps on the melt: fill time, temperature at
-                                         the end of fill, local solidification time, Niyama
+                                         the end of fill, local solidification time, Niyama,
+                                         and after the feeding analysis porosity and pipe
 
 Particles that left the simulation (vented, spilled) are not written. 2D runs get y = 0 (the 2D axes
 become x and z, as in the renderer).
@@ -137,7 +138,8 @@ def export_run(run_dir) -> dict:
         from .results import particle_maps
         maps = particle_maps(run.path)
         data = {k: np.ascontiguousarray(maps[k], dtype=np.float32)
-                for k in ("fill_time", "T_end_of_fill", "t_solid", "niyama")}
+                for k in ("fill_time", "T_end_of_fill", "t_solid", "niyama", "porosity", "pipe")
+                if k in maps}
         if len(maps["x"]):
             paths_results = write_points(out / "results.vtu", maps["x"], data)
         else:

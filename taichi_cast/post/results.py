@@ -4,6 +4,9 @@
                              and Niyama on the melt (2D: the section itself; 3D: the particles within
                              one spacing of the mid plane y = centre), the last region to freeze
                              marked
+    OUTDIR/result_porosity.png  after the feeding analysis (analysis/feeding.py): the shrinkage
+                             porosity and the pipe, the Niyama map beside it with Niyama < 1
+                             (K s)^0.5/mm marked as a risk, and the numbers
     OUTDIR/history.png       fill fraction and mean (and lowest) melt temperature against time
     OUTDIR/result_solidification_3d.png   3D runs: the melt by when it became solid, iso view
     OUTDIR/result_surface_3d.png   3D runs: the casting's surface coloured by fill time and by
@@ -50,7 +53,8 @@ def particle_maps(run_dir) -> dict:
         T = run.frame(_frame_at(run.frame_times(), t_fill), ("T",))["T"]
         T_fill[:len(T)] = T
     t_solid = np.where(last["t_solid"] >= 0, last["t_solid"], np.nan)
-    return {"x": x[melt], "fill_time": fill_time[melt], "T_end_of_fill": T_fill[melt],
+    extra = {k: last[k][melt] for k in ("porosity", "pipe") if k in last}  # feeding analysis
+    return {"x": x[melt], "fill_time": fill_time[melt], "T_end_of_fill": T_fill[melt], **extra,
             # Niyama (K s)^0.5 / m -> the customary (K s)^0.5 / mm
             "t_solid": t_solid[melt], "niyama": last["niyama"][melt] / 1000.0,
             "dx": dx, "t_fill": t_fill}
@@ -103,6 +107,119 @@ def result_maps(run_dir, picture=None) -> str:
         ax.set_title(label)
     fig.suptitle(f"{run['case']}: result maps ({where})")
     return _save(fig, picture or folder.result_maps_picture)
+
+
+# below this Niyama ((K s)^0.5 / mm) an A356 casting risks dispersed shrinkage porosity (the
+# customary threshold for aluminium alloys; Niyama et al. 1982 gave ~1 for steel)
+NIYAMA_RISK = 1.0
+
+
+def porosity_maps(run_dir, picture=None) -> str | None:
+    """result_porosity.png: the porosity (volume fraction per particle) and the pipe of the
+    feeding analysis, and the Niyama map with Niyama < NIYAMA_RISK marked, side by side (2D: the
+    section; 3D: the particles within one spacing of the plane y through the largest cavity, or
+    the centre), with the numbers of run.json's `feeding`. None when the run has no analysis."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = RunFolder(run_dir)
+    if not folder.has_frames() or not folder.manifest_path.exists():
+        return None
+    run = folder.manifest()
+    report = run.get("feeding") or {}
+    with np.load(folder.frames()[-1], allow_pickle=False) as z:
+        analysed = "porosity" in z.files
+    if not report.get("analysed") or not analysed:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
+    where = porosity_panels(folder, axes[0], axes[1], fig)
+    fig.text(0.01, 0.01, porosity_text(report), fontsize=9, va="bottom", family="monospace")
+    fig.suptitle(f"{run['case']}: feeding and shrinkage porosity ({where})")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    target = str(picture or folder.porosity_picture)
+    fig.savefig(target, dpi=100)
+    plt.close(fig)
+    return target
+
+
+def porosity_panels(folder: RunFolder, ax_porosity, ax_niyama, fig, size=None) -> str:
+    """Draw a run's porosity and pipe on one axis and its Niyama map, risk marked, on another;
+    returns where the section is. The last frame must hold `porosity` (the feeding analysis)."""
+    from matplotlib.colors import PowerNorm
+
+    report = folder.manifest().get("feeding") or {}
+    last = folder.frame(-1)
+    melt = np.isin(last["kind"], MELT_KINDS)
+    x = last["x"][melt]
+    por, pipe = last["porosity"][melt], last["pipe"][melt]
+    niyama = last["niyama"][melt] / 1000.0             # (K s)^0.5 / m -> / mm
+    dx = float(folder.fill_map()["dx"])
+    dim = x.shape[1]
+    if dim == 3:
+        regions = report.get("porosity_regions") or []
+        yc = (regions[0]["centroid_m"][1] if regions
+              else 0.5 * (x[:, 1].min() + x[:, 1].max()))
+        sel = np.abs(x[:, 1] - yc) < dx
+        where = f"section y = {yc * 1000:.1f} mm"
+    else:
+        sel = np.ones(len(x), bool)
+        where = "2D section"
+    mm = 1000.0
+    size = size or max(1.0, 3000.0 / max(int(sel.sum()), 1) ** 0.5)
+    ax = ax_porosity
+    sc = ax.scatter(x[sel, 0] * mm, x[sel, -1] * mm, c=por[sel], s=size, cmap="YlOrRd",
+                    norm=PowerNorm(0.5, 0.0, 1.0), linewidths=0, marker="s")
+    fig.colorbar(sc, ax=ax, label="porosity (volume fraction)", shrink=0.85)
+    drained = sel & (pipe > 0)
+    if drained.any():
+        ax.scatter(x[drained, 0] * mm, x[drained, -1] * mm, s=size, marker="s", linewidths=0,
+                   color=(0.3, 0.6, 1.0), alpha=np.clip(pipe[drained], 0.15, 1.0),
+                   label="pipe (drained into the casting)")
+        ax.legend(loc="lower left", fontsize=8)
+    ax.set_title("shrinkage porosity and pipe")
+    ax = ax_niyama
+    ok = sel & np.isfinite(niyama)
+    if ok.any():
+        # 0 .. 3x the risk threshold: the risk's side of the scale stays readable
+        hi = min(float(np.nanpercentile(niyama[ok], 99)), 3.0 * NIYAMA_RISK)
+        sc = ax.scatter(x[ok, 0] * mm, x[ok, -1] * mm, c=niyama[ok], s=size, cmap="RdYlGn",
+                        vmin=0.0, vmax=max(hi, 1e-9), linewidths=0, marker="s")
+        fig.colorbar(sc, ax=ax, label="Niyama ((K s)^0.5 / mm)", shrink=0.85)
+        risk = ok & (niyama < NIYAMA_RISK)
+        if risk.any():
+            ax.scatter(x[risk, 0] * mm, x[risk, -1] * mm, s=size * 0.3, marker="x", color="k",
+                       linewidths=0.3, label=f"Niyama < {NIYAMA_RISK:g}: risk")
+            ax.legend(loc="lower left", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "Niyama: not available (melt not solid)", ha="center",
+                va="center", transform=ax.transAxes)
+    ax.set_title(f"Niyama, < {NIYAMA_RISK:g} (K s)^0.5/mm marked")
+    for ax in (ax_porosity, ax_niyama):
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("z (mm)")
+    return where
+
+
+def porosity_text(report: dict) -> str:
+    """The feeding numbers as two lines of text (units: cm3, or cm2 of the section in 2D)."""
+    dim = report["dim"]
+    unit, scale = ("cm3", 1e6) if dim == 3 else ("cm2", 1e4)
+    lines = [f"shrinkage {report['shrinkage_m3'] * scale:.3g} {unit}: porosity "
+             f"{report['porosity_m3'] * scale:.3g} {unit} ({report['macro_porosity_m3'] * scale:.3g}"
+             f" in {report['regions']} cavit{'y' if report['regions'] == 1 else 'ies'}), pipe "
+             f"{report['pipe_m3'] * scale:.3g} {unit}"
+             + (f" {report['pipe_depth_m'] * 1e3:.3g} mm deep" if report['pipe_depth_m'] else "")
+             + f"; balance {100 * report['balance']['relative_error']:+.2g} %"]
+    regions = report.get("porosity_regions") or []
+    if regions:
+        r = regions[0]
+        c = ", ".join(f"{v * 1e3:.0f}" for v in r["centroid_m"])
+        lines.append(f"largest cavity {r['volume_m3'] * scale:.3g} {unit} at ({c}) mm")
+    if not report.get("complete"):
+        lines.append("the melt is not all solid at the end: incomplete")
+    return "\n".join(lines)
 
 
 def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | None:

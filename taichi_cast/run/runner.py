@@ -66,9 +66,21 @@ def summary(manifest: dict) -> dict:
         "defect_flags": flags,
         "defects": d,
         "outflow_kg": {k: v["mass_kg"] for k, v in out.items()},
+        "feeding": _feeding_headline(manifest),
         "particles": manifest["particles"], "steps": manifest["steps"],
         "simulated_s": manifest["simulated_time"], "wall_s": manifest["wall_s"],
     }
+
+
+def _feeding_headline(manifest: dict) -> dict | None:
+    """summary.json's `feeding` (analysis/feeding.py headline), or why it was not analysed."""
+    report = manifest.get("feeding")
+    if not report:
+        return None
+    if not report.get("analysed"):
+        return {"analysed": False, "why": report.get("why")}
+    from ..analysis.feeding import headline
+    return {"analysed": True, **headline(report)}
 
 
 def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False) -> dict:
@@ -94,6 +106,10 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
                   f"({info['style_reason']})", file=sys.stderr)
     from ..post.results import history_plot, result_maps, solidification_view, surface_maps
     done["pictures"] = [result_maps(out), history_plot(out)]
+    from ..post.results import porosity_maps
+    porosity = porosity_maps(out)                   # after the feeding analysis; else None
+    if porosity:
+        done["pictures"].append(porosity)
     for view in (solidification_view(out, size=tuple(r.size), arch=arch),
                  surface_maps(out, size=tuple(r.size), arch=arch)):
         if view:
@@ -426,10 +442,44 @@ class RunRecorder:
             if sim.steps:
                 m["particle_steps_per_s"] = sim.n * sim.steps / max(m["wall_s"], 1e-9)
             m["defects"] = sim.defect_summary()
+            m["feeding"] = self.feeding()
             self.write_manifest()
             self.folder.write_summary(summary(m))
         except OSError as err:
             raise _disk_error(err, self.out) from None
+
+    def feeding(self) -> dict:
+        """The feeding and shrinkage-porosity analysis (analysis/feeding.py) over the frames
+        just written, for run.json's `feeding`; the per-particle porosity and pipe go into the
+        last frame. Only for a run that completed with some solidification of a melt whose
+        material shrinks; otherwise {"analysed": False, "why": ...}. A failure of the analysis
+        is reported there and as a warning: it never changes how the run ended."""
+        from ..analysis import feeding
+        m, sim = self.manifest, self.sim
+        sol = m.get("solidification") or {}
+        mats = {name: self.case.material(name, missing_ok=True) for name in sim.material_names}
+        shrinks = [n for n, mat in mats.items() if mat is not None and mat.is_melt
+                   and mat.solidification_shrinkage > 0]
+        why = (None if m["status"].startswith("completed") else f"the run is {m['status']}")
+        if why is None and not shrinks:
+            why = ("no melt material with a solidification_shrinkage > 0 (set it in "
+                   "[materials.NAME] to analyse feeding)")
+        if why is None and not sol.get("solid_fraction_mean"):
+            why = "no melt solidified in this run (run it longer: end_time)"
+        if why is not None:
+            return {"analysed": False, "why": why}
+        t0 = time.perf_counter()
+        try:
+            result = feeding.analyse_run(self.folder, material_names=list(sim.material_names))
+            feeding.write_porosity(self.folder, result)
+        except Exception as err:         # post-processing: its failure must not fail the run
+            warning = f"feeding analysis skipped: {type(err).__name__}: {err}"
+            m["warnings"].append(warning)
+            print(f"taichi-cast: warning: {warning}", file=sys.stderr)
+            return {"analysed": False, "why": str(err)}
+        report = result.report
+        report["seconds"] = time.perf_counter() - t0
+        return report
 
     def render(self):
         """The case's [render] outputs, recorded in run.json."""

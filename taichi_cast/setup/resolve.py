@@ -66,6 +66,7 @@ class MaterialTable:
     laws: list
     rho_th: np.ndarray
     fs_crit: np.ndarray
+    emissivity: np.ndarray = None     # of a melt's free surface (thermal.free_surface_loss)
 
 
 @dataclass
@@ -88,6 +89,8 @@ class Resolved:
     materials: MaterialTable | None = None
     mould_thermal: bool = False        # the mould conducts heat (a [mould] with a material)
     law_nodes: bool = False            # H(T) laws as node tables (thermal.properties = 'tables')
+    surface_loss: bool = False         # melt free surfaces lose heat (thermal.free_surface_loss)
+    surface_kappa: float = 1.0         # V |grad c| of a flat face's top row, per dx^(d-1)
     solidifying: bool = False          # some melt can freeze
     kd_factor_max: float = 1.0         # largest Krieger-Dougherty viscosity factor
     uniform_mu: bool = True            # one viscosity everywhere: eq. (17) needs no mean
@@ -145,7 +148,9 @@ def resolve(case: Case) -> Resolved:
     thermal_mould = case.mould is not None and case.mould.material is not None
     if thermal_mould:
         temps.add(case.mould.temperature)
-    thermal_active = case.thermal.enabled and (thermal_mould or len(temps) > 1)
+    # heat moves where there is a mould, a difference of temperature or an air to lose it to
+    thermal_active = case.thermal.enabled and (thermal_mould or len(temps) > 1
+                                               or case.thermal.free_surface_loss)
     warnings = []
     if c < 10.0 * v_expected * (1 - 1e-9):
         what = ("the shot's fastest gate speed" if case.inlet is not None and case.inlet.shot
@@ -237,7 +242,34 @@ def resolve_materials(case: Case, res: Resolved):
     res.materials = MaterialTable(
         names=[m.name for m in mats] + ["wall"], rho0=rho0, mu=mu, mu_art=mu_art,
         B=res.sound_speed ** 2 * rho0 / GAMMA, laws=laws, rho_th=rho_th,            # eq. (22)
-        fs_crit=fs_crit)
+        fs_crit=fs_crit, emissivity=np.array([m.emissivity for m in mats] + [0.0]))
+    res.surface_loss = bool(res.thermal_active and case.thermal.free_surface_loss)
+    if res.surface_loss:
+        res.surface_kappa = free_surface_factor(case.dim, res.h0 / res.dx)
+
+
+SURFACE_COLOUR = 0.95   # melt whose colour sum (neighbour volumes x W, walls included) is below
+                        # this is on a free surface: a flat face's top row has 0.76, the row
+                        # under it 0.99+ at h = 1.3 dx
+
+
+def free_surface_factor(dim: int, h_over_dx: float) -> float:
+    """The colour gradient's surface measure on the particles: V_i |grad c_i| summed over a flat
+    free face's top row is this fraction of the face's area (0.45 at h = 1.3 dx, in 2D and 3D):
+    the colour falls from 1 to 0 across the face, and the particles sample only its inner half.
+    The solver divides by it, so that a particle's share of the free surface is
+    V_i |grad c_i| / kappa (orientation-free, unlike counting surface particles). Computed on a
+    half-space lattice with eq. (7)'s kernel, as the solver sums it."""
+    h = float(h_over_dx)
+    n = int(math.ceil(2 * h)) + 1
+    g = np.arange(-n, n + 1, dtype=float)
+    lateral = np.stack(np.meshgrid(*([g] * (dim - 1)), indexing="ij"), -1).reshape(-1, dim - 1)
+    depth = -np.arange(0, 2 * n + 1, dtype=float)                   # rows 0, -1, -2, ...
+    pts = np.concatenate([np.column_stack([lateral, np.full(len(lateral), z)]) for z in depth])
+    r = np.linalg.norm(pts, axis=1)                 # from the top row's particle at the origin
+    ok = r > 0
+    grad_normal = np.sum(-pts[ok, -1] / r[ok] * dwdr_numpy(r[ok], h, dim))
+    return abs(float(grad_normal))
 
 
 def inlet_speed(case: Case) -> float:
@@ -308,6 +340,12 @@ def _interface_htc(case: Case, melt) -> tuple[float, str]:
     given = case.mould.interface_htc
     if given == "perfect":
         return 0.0, "perfect contact (mould.interface_htc = \"perfect\")"
+    if isinstance(given, str):                 # a table h(T): its value at the liquidus here
+        T, h = interface_table(given)
+        at = melt.liquidus if melt.liquidus is not None else float(T[0])
+        return float(np.interp(at, T, h)), (f"wwarriner {given}.txt, h(T of the melt) from "
+                                            f"{h.min():g} to {h.max():g} W/m^2/K; "
+                                            f"{np.interp(at, T, h):g} at the liquidus")
     if given is not None:
         return float(given), "mould.interface_htc"
     name = case.mould.material
@@ -315,6 +353,12 @@ def _interface_htc(case: Case, melt) -> tuple[float, str]:
     preset = spec.base if spec is not None else name
     h, why = default_interface_htc(preset, melt)
     return (0.0 if h is None else h), why
+
+
+def interface_table(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(T deg C, h W/m^2/K) of a bundled interface table (mould.interface_htc = its name)."""
+    from ..case.materials import read_table
+    return read_table(name, columns=("h",))["h"]
 
 
 def interface_constant(dim: int, dx: float, h: float) -> float:
@@ -395,6 +439,7 @@ class Switches:
     mould_thermal: bool            # the mould conducts
     solidifying: bool              # melt can freeze (and its viscosity rises)
     law_nodes: bool                # H(T) on node tables (temperature-dependent properties)
+    surface_loss: bool             # melt free surfaces lose heat to the ambient
     sps: bool                      # the Smagorinsky eddy viscosity (sph.turbulence = 'sps')
     exterior_mode: int             # the mould's outer surface: 0 adiabatic, 1 fixed, 2 convection
     has_inlet: bool
@@ -413,6 +458,7 @@ class Switches:
             extrapolated_walls=case.sph.boundary == "extrapolated",
             uniform_mu=res.uniform_mu, thermal_active=res.thermal_active,
             mould_thermal=res.mould_thermal, solidifying=res.solidifying,
-            law_nodes=res.law_nodes, sps=res.sps_coefficient > 0.0,
+            law_nodes=res.law_nodes, surface_loss=res.surface_loss,
+            sps=res.sps_coefficient > 0.0,
             exterior_mode=exterior, has_inlet=layout.inlet is not None,
             rim_spill=layout.spill.rim_spill, top_open=layout.spill.top_open)

@@ -147,7 +147,7 @@ class ParticleFields:
             cs=ti.f64, cl=ti.f64, Ts=ti.f64, Tl=ti.f64, Hs=ti.f64, Hl=ti.f64,
             c_lo=ti.f64, c_hi=ti.f64, n_nodes=ti.i32,
             rho0=ti.f32, mu=ti.f32, mu_art=ti.f32, B=ti.f32,
-            ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32), (n_mat,))
+            ks=ti.f32, kl=ti.f32, rho_th=ti.f32, fs_crit=ti.f32, emis=ti.f32), (n_mat,))
         # temperature-dependent laws: H(T) on nodes per material (case/materials.TableLaw), T,
         # H and f_s in f64 where they meet H, k in f32 as the particles' k
         self.n_nodes = (max(len(law_nodes(law).T) for law in res.materials.laws)
@@ -166,6 +166,7 @@ class ParticleFields:
         self.tally = wide_field(aligned_struct(
             momentum_frozen=ti.types.vector(dim, ti.f64),
             e_exterior=ti.f64,                          # heat gained through the outer surface
+            e_surface=ti.f64,                           # ... through the melt's free surfaces
             liquid_left=ti.i32,                         # melt particles with f_s < 1
             frozen_count=ti.i32,
             front_meetings=ti.i32), ())                 # surface pairs meeting, any temperature
@@ -224,7 +225,8 @@ class ParticleFields:
                 ("Ts", [law.T_s for law in laws], f64), ("Tl", [law.T_l for law in laws], f64),
                 ("Hs", [law.H_s for law in laws], f64), ("Hl", [law.H_l for law in laws], f64),
                 ("ks", [law.k_s for law in laws], f32), ("kl", [law.k_l for law in laws], f32),
-                ("rho_th", mt.rho_th, f32), ("fs_crit", mt.fs_crit, f32)):
+                ("rho_th", mt.rho_th, f32), ("fs_crit", mt.fs_crit, f32),
+                ("emis", mt.emissivity, f32)):
             getattr(self.mat, name).from_numpy(np.asarray(vals).astype(dt))
         nodes = [law_nodes(law) for law in laws]
         tabs = {k: np.zeros((len(laws), self.n_nodes)) for k in ("T", "H", "fs", "k")}

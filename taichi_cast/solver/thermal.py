@@ -45,12 +45,14 @@ import numpy as np
 import taichi as ti
 
 from ..kinds import FLUID, FROZEN, VENTED, WALL
-from ..sph_kernel import dwdr_cubic
+from ..setup.resolve import SURFACE_COLOUR
+from ..sph_kernel import dwdr_cubic, w_cubic
 
 # which pairs a conduction pass sums (module docstring)
 PAIRS_ALL = 0          # every pair
 PAIRS_MELT = 1         # pairs with melt on either side
 PAIRS_MOULD = 2        # mould-mould pairs
+STEFAN_BOLTZMANN = 5.670374419e-8   # W/m^2/K^4 (CODATA 2018)
 F64_EXPONENT = 0x7FF0000000000000   # the exponent bits of an IEEE 754 double: all set, not finite
 
 
@@ -81,10 +83,17 @@ class Thermal:
         self.T_ext = 20.0
         self.h_ext = 0.0
         self.interface_htc = 0.0
+        # a temperature-dependent h_c (mould.interface_htc = a table): its points, compiled in
+        self.htc_points = None
         if switches.mould_thermal:
             self.T_ext = float(mould.exterior_temperature)
             self.h_ext = float(mould.exterior_htc or 0.0)
             self.interface_htc = float(res.interface_htc)
+            if isinstance(mould.interface_htc, str) and mould.interface_htc != "perfect":
+                from ..setup.resolve import interface_table
+                T, h = interface_table(mould.interface_htc)
+                self.htc_points = tuple(zip(map(float, T), map(float, h)))
+        self.htc_table = self.htc_points is not None
         self._lists = SimpleNamespace(tried=False, ready=False, pairs=0)   # build_lists
         # melt particles with f_s < 1 after the last pass that counted them (tally.liquid_left,
         # handed back by that pass's launch so that 'all solid?' costs no read of its own)
@@ -92,8 +101,15 @@ class Thermal:
         vec = fields.vec
         # the conduction pass's per-particle carry: sums and i's own values
         # (dH: the pairs with melt; dH_mould: mould-mould pairs, over their own time)
+        # (colour, cgrad: the colour field and its gradient, for the free surface's heat loss)
         self.heat_acc_t = ti.types.struct(dH=ti.f32, dH_mould=ti.f32, grad=vec, solid=ti.i32,
-                                          T=ti.f32, k=ti.f32, wall=ti.i32)
+                                          T=ti.f32, k=ti.f32, wall=ti.i32, colour=ti.f32,
+                                          cgrad=vec)
+        # the free surface's loss: the air's temperature and convection, the surface measure
+        self.T_amb = float(case.thermal.ambient_temperature)
+        self.h_amb = float(case.thermal.free_surface_htc)
+        self.surface_kappa = float(res.surface_kappa)
+        self.h = float(res.h0)
 
     def flow_pass(self, n: int, flow_steps: int):
         """Conduction in a flow step (module docstring): every heat_every steps the pairs with
@@ -185,13 +201,28 @@ class Thermal:
 
     # ------------------------------------------------------------ pair terms
     @ti.func
-    def pair_conductivity(self, k_i, k_j, r, across_interface):
+    def interface_htc_at(self, T_melt):
+        """h_c: the constant, or the table's value at the melt's temperature (linear between its
+        points, held beyond them; the points are compiled into the kernel)."""
+        h_c = self.interface_htc
+        if ti.static(self.htc_table):
+            pts = ti.static(self.htc_points)
+            h_c = pts[0][1]
+            for k in ti.static(range(len(pts) - 1)):
+                if T_melt > pts[k][0]:
+                    w = ti.min((T_melt - pts[k][0]) / (pts[k + 1][0] - pts[k][0]), 1.0)
+                    h_c = pts[k][1] + w * (pts[k + 1][1] - pts[k][1])
+        return h_c
+
+    @ti.func
+    def pair_conductivity(self, k_i, k_j, r, across_interface, T_melt):
         """Harmonic mean of k (eq. 24's 4 k_i k_j / (k_i + k_j) = 2 k_ij); across the melt-mould
-        interface with the contact resistance C / (h_c r) in series."""
+        interface with the contact resistance C / (h_c r) in series (h_c at the melt side's
+        temperature where it is a table)."""
         k_ij = 2.0 * k_i * k_j / (k_i + k_j + 1e-30)
         if ti.static(self.interface_htc > 0.0):
             if across_interface and k_ij > 0.0:
-                k_ij = 1.0 / (1.0 / k_ij + self.interface_C / (self.interface_htc * r))
+                k_ij = 1.0 / (1.0 / k_ij + self.interface_C / (self.interface_htc_at(T_melt) * r))
         return k_ij
 
     @ti.func
@@ -209,11 +240,12 @@ class Thermal:
             dw = dwdr_cubic(r, h, self.dim)
             kind_j = self.f.props.kind[j]
             wall_j = 1 if kind_j == WALL else 0
-            k_ij = self.pair_conductivity(acc.k, self.f.work.k[j], r, wall_j != acc.wall)
+            T_j = self.f.state.T[j]
+            T_melt = T_j if wall_j == 0 else acc.T      # across the interface: the melt's side
+            k_ij = self.pair_conductivity(acc.k, self.f.work.k[j], r, wall_j != acc.wall, T_melt)
             v_j = self.cell_volume
             if wall_j == 0:
                 v_j = self.f.props.mass[j] / self.f.state.rho[j]
-            T_j = self.f.state.T[j]
             term = self.conduction(v_j, k_ij, acc.T, T_j, r, dw, r2)
             if wall_j == 1 and acc.wall == 1:
                 acc.dH_mould += term
@@ -222,8 +254,27 @@ class Thermal:
             acc.grad += (v_j * (T_j - acc.T) * dw / r) * xij
             if kind_j != FLUID and r2 < self.touch_r2:
                 acc.solid += 1
+            if ti.static(self.sw.surface_loss):
+                acc.colour += v_j * w_cubic(r, h, self.dim)
+                acc.cgrad += (v_j * dw / r) * xij
 
     # ------------------------------------------------------------ per-particle updates
+    @ti.func
+    def free_surface_loss(self, i, m, acc, volume):
+        """dH/dt (J/kg/s, < 0) of melt on a free surface: its share of the surface, A_i =
+        V_i |grad c_i| / kappa (resolve.free_surface_factor; c the colour field over melt and
+        mould, so melt against the mould has none), times radiation eps sigma (T^4 - T_amb^4)
+        and convection h (T - T_amb), over its mass."""
+        loss = 0.0
+        colour = acc.colour + volume * w_cubic(0.0, self.h, self.dim)
+        if colour < SURFACE_COLOUR:
+            area = volume * acc.cgrad.norm() / self.surface_kappa
+            T_k, T_amb_k = acc.T + 273.15, self.T_amb + 273.15
+            q = self.f.mat.emis[m] * STEFAN_BOLTZMANN * (T_k ** 4 - T_amb_k ** 4) \
+                + self.h_amb * (acc.T - self.T_amb)
+            loss = -q * area / self.f.props.mass[i]
+        return loss
+
     @ti.func
     def exterior_flux(self, i, m, H, dt):
         """The mould's outer surface (mould.exterior): H after dt of a fixed temperature or of
@@ -400,7 +451,8 @@ class Thermal:
                 wall_i = 1 if kind == WALL else 0
                 acc = self.heat_acc_t(dH=0.0, dH_mould=0.0, grad=ti.Vector.zero(ti.f32, self.dim),
                                       solid=0, T=self.f.state.T[i], k=self.f.work.k[i],
-                                      wall=wall_i)
+                                      wall=wall_i, colour=0.0,
+                                      cgrad=ti.Vector.zero(ti.f32, self.dim))
                 if ti.static(listed):
                     self._for_each_listed(i, self._heat_task, acc)
                 elif ti.static(pairs == PAIRS_MOULD):
@@ -418,6 +470,13 @@ class Thermal:
                     rho_th = self.f.mat.rho_th[m]
                 self.f.work.dH[i] = acc.dH / rho_th
                 self.f.work.dH_mould[i] = acc.dH_mould / rho_th
+                if ti.static(self.sw.surface_loss and pairs != PAIRS_MOULD):
+                    if kind == FLUID or kind == FROZEN:
+                        loss = self.free_surface_loss(i, m, acc,
+                                                      self.f.props.mass[i] / self.f.state.rho[i])
+                        self.f.work.dH[i] += loss
+                        ti.atomic_add(self.f.tally.e_surface[None],
+                                      ti.cast(self.f.props.mass[i], ti.f64) * dt * loss)
                 if ti.static(pairs != PAIRS_MOULD):
                     self.f.work.gradT[i] = acc.grad
                     self.f.work.solid_nbrs[i] = acc.solid
@@ -445,6 +504,22 @@ class Thermal:
                             self.f.record.cooling_rate[i] = ti.max(
                                 -dH / ti.cast(self.f.mat.cs[m], ti.f32), 0.0)
         return self.f.tally.liquid_left[None]
+
+    @ti.kernel
+    def refresh_conductivity(self, n: ti.i32):
+        """k of every particle from its own H, after a reorder: `work` is not sorted, so each
+        slot's k would otherwise be the particle's that sat there before until its next pass;
+        walls that never conduct (no [mould] material) then held some melt particle's k and
+        melt leaked heat into them (enthalpy off by 3e-4 in 10 steps), and mould far from the
+        melt, conducting only every mould_passes-th pass, used a neighbour's."""
+        for i in range(n):
+            m = self.f.props.material[i]
+            if ti.static(self.sw.law_nodes):
+                _, _, cond = self.state_on_nodes(self.f.state.H[i], m)
+                self.f.work.k[i] = cond
+            else:
+                fs = self.f.state.fs[i]
+                self.f.work.k[i] = fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
 
     def update_phase(self, n: int):
         """T, f_s and k from H (at set-up)."""
