@@ -36,8 +36,10 @@ def _cli(*args, cwd=None):
 @pytest.mark.parametrize("case_file", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     out = tmp_path / "out"
+    # --quick (twice the spacing), as a user's smoke check: every shipped case in seconds
+    # (thin_lid_shot_2d 12 s instead of 22 at its own spacing, dambreak_3d 3 instead of 9);
     # rendering is tested in test_renderer.py (it would add ~3 s per case here)
-    r = _cli("run", str(case_file), "--out", str(out), "--end-time", "0.002",
+    r = _cli("run", str(case_file), "--quick", "--out", str(out), "--end-time", "0.002",
              "--set", "output.fps=1000", "--set", "output.heat_frame_interval=0.001", "--quiet",
              "--no-render")
     assert r.returncode == 0, r.stderr

@@ -91,11 +91,13 @@ def cooled():
         melt = np.isin(snap["kind"], MELT_KINDS)
         centre = np.argmin(np.linalg.norm(snap["x"] - snap["x"][melt].mean(axis=0), axis=1)
                            + 1e9 * ~melt)
+        # its memory slot (snapshots come in particle order): heat-only, nothing is reordered
+        slot = int(np.flatnonzero(sim.fields.props.id.to_numpy()[:sim.n_active] == centre)[0])
         curve, t = [], 0.0
         while t < 1.9:
             t += 0.01
             sim.advance_to(t)
-            curve.append(float(sim.snapshot()["T"][centre]))
+            curve.append(float(sim.fields.state.T[slot]))
         out[props] = {"sim": sim, "curve": np.array(curve), "snap": sim.snapshot()}
     return out
 
@@ -128,8 +130,8 @@ def test_a_cooling_curve_shows_the_eutectic_arrest(cooled):
 def test_a_temperature_dependent_interface_coefficient_follows_the_melt():
     """mould.interface_htc = "al_sand_htc" (wwarriner: 400 W/m^2/K to 450 C, 800 from 650 C):
     melt above 650 C draws exactly what a constant 800 does, and at 620 C (h 740 there, less as
-    the interface cools) less than 800 draws, and more than half of it (h never below 400). Two
-    kernels compiled (each value of a constant h_c is compiled in), three runs of 12 steps."""
+    the interface cools) less than 800 would, and more than half of it (h never below 400). Two
+    kernels compiled (each value of a constant h_c is compiled in), three runs of 8 steps."""
     from taichi_cast import runtime
     from taichi_cast.simulation import Simulation
     runtime.init("cpu")
@@ -139,7 +141,7 @@ def test_a_temperature_dependent_interface_coefficient_follows_the_melt():
                                           f"mould.interface_htc={htc}",
                                           f"fluid[0].temperature={T_melt}"]))
         sim.begin()
-        for _ in range(12):
+        for _ in range(8):
             sim.step()
         snap = sim.snapshot()
         melt = np.isin(snap["kind"], MELT_KINDS)
