@@ -182,6 +182,9 @@ def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
     assert not _interrupted_before(v)
 
 
+# slow (40 s in CI: two sweeps of two cold run processes each): the suite had reached 9 min 56 s
+# of its 10; a single run's Ctrl-C and resume stay in the suite (test_reliability.py)
+@pytest.mark.slow
 def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path):
     """Ctrl-C reaches the sweep and its run processes (one process group, as in a terminal):
     the running variants stop at a frame with a checkpoint, the table is written, exit 130; the

@@ -386,6 +386,9 @@ def test_the_interface_coefficient_defaults_by_mould_material(tmp_path):
     assert lows[None] > liquidus - 5.0 and lows["perfect"] < lows[None] - 20.0, lows
 
 
+# slow (22 s in CI; the suite had reached 9 min 56 s of its 10): every heat-only validation in
+# the suite runs on the lists and holds its analytic answer, this checks them term for term
+@pytest.mark.slow
 def test_heat_only_neighbour_lists_give_the_grid_scan():
     """In the heat-only stage nothing moves: each particle's neighbours are listed once (issue
     17). The lists hold exactly the pairs inside the support, and the stage gives what scanning
