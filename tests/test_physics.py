@@ -159,6 +159,9 @@ def test_hydrostatic_pressure_3d():
     assert max(abs(e) for e in errors) < 0.05, errors
 
 
+# slow (30 s in CI; the suite reached 9 min 40-56 s of its 10): the walls' repulsion it guards
+# is also exercised by every pour and dam break in the suite
+@pytest.mark.slow
 def test_a_jet_onto_a_thin_floor_stays_out_of_the_wall():
     """A 2 m/s water jet 10 mm wide falls 60 mm onto a floor of 3 wall layers at the default
     sound speed (10 x the expected speed) for 0.5 s: no particle ever reaches the wall layers

@@ -127,6 +127,7 @@ def test_a_cooling_curve_shows_the_eutectic_arrest(cooled):
     assert dwell(tab, 576, 566) > 3.0 * dwell(const, 576, 566)        # measured 4.6x
 
 
+@pytest.mark.slow          # 14 s in CI (two kernels compiled for it); the suite is at its 10 min
 def test_a_temperature_dependent_interface_coefficient_follows_the_melt():
     """mould.interface_htc = "al_sand_htc" (wwarriner: 400 W/m^2/K to 450 C, 800 from 650 C):
     melt above 650 C draws exactly what a constant 800 does, and at 620 C (h 740 there, less as
