@@ -393,7 +393,15 @@ class TableLaw:
     # the constant law's names, for what reads one (nominal: the solver reads the nodes)
     @property
     def c_s(self) -> float:
-        return self.c_lo
+        """The solid's heat capacity at the solidus (the slope of H on the segment ending
+        there): what the recorded cooling rate, -dH/dt / c_s, divides by (Niyama)."""
+        T, H = np.asarray(self.T), np.asarray(self.H)
+        k = int(np.searchsorted(T, self.T_s, side="left"))
+        while k > 0 and T[k] - T[k - 1] <= 0:
+            k -= 1
+        if k == 0:
+            return self.c_lo
+        return float((H[k] - H[k - 1]) / (T[k] - T[k - 1]))
 
     @property
     def c_l(self) -> float:

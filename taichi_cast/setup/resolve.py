@@ -102,6 +102,7 @@ class Resolved:
     interface_C: float = 0.0           # C of the contact resistance (interface_constant)
     interface_htc: float = 0.0         # metal/mould h_c, W/m^2/K (0: perfect contact)
     interface_htc_source: str = ""     # given, or the default's source
+    interface_points: tuple = None     # ((T, h), ...) where interface_htc is a table h(T)
     # the kernels' other constants
     repulsion_r0: float = 0.0          # Monaghan (1994) wall repulsion range, 0.9 dx
     delta: float = 0.0                 # delta-SPH coefficient (sph.density_diffusion)
@@ -216,6 +217,10 @@ def resolve_materials(case: Case, res: Resolved):
     res.interface_C = interface_constant(case.dim, res.dx, res.h0)
     if mould is not None:
         res.interface_htc, res.interface_htc_source = _interface_htc(case, mats[0])
+        given = case.mould.interface_htc
+        if isinstance(given, str) and given != "perfect":
+            T, h = interface_table(given)
+            res.interface_points = tuple(zip(map(float, T), map(float, h)))
     # mechanical properties per material: walls take the (first) liquid's rho0 so that the
     # dynamic boundary pressure balances it (Crespo et al. 2007)
     rho0 = np.array([m.density for m in mats] + [mats[0].density])

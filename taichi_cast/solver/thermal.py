@@ -89,10 +89,7 @@ class Thermal:
             self.T_ext = float(mould.exterior_temperature)
             self.h_ext = float(mould.exterior_htc or 0.0)
             self.interface_htc = float(res.interface_htc)
-            if isinstance(mould.interface_htc, str) and mould.interface_htc != "perfect":
-                from ..setup.resolve import interface_table
-                T, h = interface_table(mould.interface_htc)
-                self.htc_points = tuple(zip(map(float, T), map(float, h)))
+            self.htc_points = res.interface_points
         self.htc_table = self.htc_points is not None
         self._lists = SimpleNamespace(tried=False, ready=False, pairs=0)   # build_lists
         # melt particles with f_s < 1 after the last pass that counted them (tally.liquid_left,
@@ -292,6 +289,11 @@ class Thermal:
         return H_new
 
     @ti.func
+    def conductivity_of(self, fs, m):
+        """The constant law's k = f_s k_s + (1 - f_s) k_l."""
+        return fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
+
+    @ti.func
     def set_phase(self, i, m, H):
         """T and f_s from H (eq. 23 inverted), k from f_s (on nodes: k(T) of the table)."""
         self.f.state.H[i] = H
@@ -305,7 +307,7 @@ class Thermal:
             fs = ti.cast(Tfs[1], ti.f32)
             self.f.state.T[i] = ti.cast(Tfs[0], ti.f32)
             self.f.state.fs[i] = fs
-            self.f.work.k[i] = fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
+            self.f.work.k[i] = self.conductivity_of(fs, m)
         if not_finite64(H):
             ti.atomic_add(self.f.health.nan_count[None], 1)
 
@@ -518,8 +520,7 @@ class Thermal:
                 _, _, cond = self.state_on_nodes(self.f.state.H[i], m)
                 self.f.work.k[i] = cond
             else:
-                fs = self.f.state.fs[i]
-                self.f.work.k[i] = fs * self.f.mat.ks[m] + (1.0 - fs) * self.f.mat.kl[m]
+                self.f.work.k[i] = self.conductivity_of(self.f.state.fs[i], m)
 
     def update_phase(self, n: int):
         """T, f_s and k from H (at set-up)."""
