@@ -55,7 +55,8 @@ def contact_slabs(spacing=0.001, width=0.04, end_time=17.0):
         "fluid": [{"material": "hot", "lower": [0, 0], "upper": [0.08, width], "temperature": 600.0},
                   {"material": "cold", "lower": [0.08, 0], "upper": [0.12, width],
                    "temperature": 100.0}],
-        "thermal": {"heat_only": "from_start"},
+        # the analytic problem's edges are insulated: no loss to the air from them
+        "thermal": {"heat_only": "from_start", "free_surface_loss": False},
         "output": {"heat_frame_interval": end_time},
     })
 
@@ -86,7 +87,8 @@ def neumann_bar(spacing=0.001, width=0.06, length=0.08, end_time=300.0, frames=6
                    "temperature": P["T_i"]}],
         "mould": {"material": "chill", "temperature": P["T_w"], "exterior": "fixed",
                   "exterior_temperature": P["T_w"]},
-        "thermal": {"heat_only": "from_start", "stop_when_solid": False},
+        "thermal": {"heat_only": "from_start", "stop_when_solid": False,
+                    "free_surface_loss": False},             # insulated edges, as analytic
         "output": {"heat_frame_interval": end_time / frames},
     })
 
@@ -125,7 +127,7 @@ def chilled_slab(htc=200.0, spacing=0.001, thickness=0.01, width=0.04, end_time=
                    "temperature": 100.0}],
         "mould": {"material": "chill", "temperature": 0.0, "exterior": "fixed",
                   "exterior_temperature": 0.0, "interface_htc": htc},
-        "thermal": {"heat_only": "from_start"},
+        "thermal": {"heat_only": "from_start", "free_surface_loss": False},   # insulated top
         "output": {"heat_frame_interval": end_time / frames},
     })
 

@@ -89,6 +89,23 @@ def test_deposit_fills_the_last_to_freeze_first_then_spreads_ring_by_ring():
     assert np.allclose(placed, [0.0, 1.0, 1.0, 0.5, 0.0]) and left == 0.0
 
 
+def test_deposit_spreads_past_cells_already_full_of_porosity():
+    """A region's last liquid cell can be full of its own pore already (no metal left in it,
+    seen in the closed box with the A356 table: 0.17 % of the shrinkage was lost): the rest goes
+    through it into the metal beyond, not nowhere."""
+    seed = np.zeros((5, 1), bool)
+    seed[2, 0] = True
+    held = np.ones((5, 1), bool)                 # every cell holds melt ...
+    cell_of = np.arange(5)
+    fs = np.array([1.0, 0.9, 0.8, 0.95, 1.0])
+    room = np.array([1.0, 0.0, 0.0, 0.0, 1.0])   # ... but cells 1-3 are already full
+    placed, left = deposit(1.5, seed, held, cell_of, fs, room)
+    assert np.allclose(placed, [1.0, 0.0, 0.0, 0.0, 0.5]) and left == 0.0
+    # where nothing around has room, what is left is said, not hidden
+    placed, left = deposit(3.0, seed, held, cell_of, fs, room)
+    assert np.allclose(placed, room) and left == pytest.approx(1.0)
+
+
 def _materials(beta=A356_BETA, limit=0.7):
     return FeedingMaterials(names=["a356"], shrinkage=np.array([beta]),
                             feeding_solid_fraction=np.array([limit]),

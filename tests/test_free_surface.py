@@ -75,3 +75,32 @@ def test_conduction_beside_walls_that_do_not_conduct_conserves_enthalpy_and_lose
     melt = after["kind"] == 0
     cold = melt & (after["x"][:, 0] < 0.01)
     assert after["T"][cold].mean() > 650.0 + 1.0                           # heat did move
+
+
+def test_the_loss_is_on_by_default_wherever_heat_moves_and_starts_heat_only_when_asked():
+    """Unset, free_surface_loss is on in every case that computes heat (a casting) and computes
+    none where nothing else would (a water dam break stays isothermal); true computes heat for a
+    melt on its own; false turns it off. Unset survives the dump a run folder and a sweep keep."""
+    from taichi_cast.case import dump_case, tomllib
+    from taichi_cast.setup.resolve import resolve
+
+    def resolved(spec):
+        return resolve(case_from_dict({**spec, "domain": {
+            k: v for k, v in spec["domain"].items() if v is not None}}))
+
+    def with_loss(loss, **extra):
+        spec = _block(top_open=True, loss=loss, **extra)
+        if loss is None:
+            del spec["thermal"]["free_surface_loss"]
+        return spec
+
+    alone = resolved(with_loss(None))                      # one melt, one temperature
+    assert not alone.thermal_active and not alone.surface_loss
+    asked = resolved(with_loss(True))
+    assert asked.thermal_active and asked.surface_loss
+    casting = resolved(with_loss(None, two_temperatures=True))
+    assert casting.thermal_active and casting.surface_loss
+    off = resolved(with_loss(False, two_temperatures=True))
+    assert off.thermal_active and not off.surface_loss
+    kept = tomllib.loads(dump_case(case_from_dict(with_loss(None))))
+    assert "free_surface_loss" not in kept.get("thermal", {})

@@ -321,7 +321,8 @@ def test_a_critical_solid_fraction_past_the_packing_runs(fs_crit):
         "fluid": [{"material": "late", "lower": [0, 0], "upper": [0.012, 0.012],
                    "temperature": T}],
         "mould": {"material": "h13_steel", "temperature": 20.0},
-        "thermal": {"heat_only": "never"}})
+        # the linear freezing range: T above is f_s = 0.66 by it (by the A356 table 0.47)
+        "thermal": {"heat_only": "never", "properties": "constant"}})
     sim = Simulation(case)
     sim.advance_to(0.03)
     snap = sim.snapshot()

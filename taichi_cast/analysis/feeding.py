@@ -163,20 +163,25 @@ def drain_top(volume: float, candidates: np.ndarray, height: np.ndarray,
     return taken, left
 
 
-def deposit(volume: float, seed: np.ndarray, metal: np.ndarray, cell_of: np.ndarray,
+def deposit(volume: float, seed: np.ndarray, reach: np.ndarray, cell_of: np.ndarray,
             order_key: np.ndarray, capacity: np.ndarray) -> tuple[np.ndarray, float]:
     """Place `volume` of porosity starting in the lattice cells `seed`: the particles there
     (cell_of: each particle's flat cell index, -1 outside) in ascending `order_key` (the least
     solid, the last to freeze, first), each filled to its capacity before the next; when the
-    seed's particles are full, the next ring of metal cells around it (face neighbours), and so
-    on. Returns (per particle volume placed, what could not be placed)."""
+    seed's particles are full, the next ring of `reach` cells around it (face neighbours: the
+    cells holding melt, full ones included, so that porosity spreads past a pore already full),
+    and so on. Returns (per particle volume placed, what could not be placed)."""
     placed = np.zeros(len(cell_of))
     left = float(volume)
     if left <= 0:
         return placed, 0.0
     structure = _face(seed.ndim)
+    seed = np.asarray(seed, bool)
     done = np.zeros(seed.shape, bool)
-    ring = np.asarray(seed, bool) & metal
+    ring = seed & reach
+    if not ring.any():                   # the seed's melt moved on: start around it
+        done = seed.copy()
+        ring = ndimage.binary_dilation(seed, structure) & reach & ~seed
     flat_ok = cell_of >= 0
     while left > 0 and ring.any():
         in_ring = np.zeros(len(cell_of), bool)
@@ -189,7 +194,7 @@ def deposit(volume: float, seed: np.ndarray, metal: np.ndarray, cell_of: np.ndar
             if left <= 0:
                 break
         done |= ring
-        ring = ndimage.binary_dilation(done, structure) & metal & ~done
+        ring = ndimage.binary_dilation(done, structure) & reach & ~done
     return placed, max(left, 0.0)
 
 
@@ -275,6 +280,12 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
         metal = np.zeros(cavity.size, bool)
         metal[flat[metal_p]] = True
         metal = metal.reshape(shape)
+        # porosity spreads through every cell holding melt, those already full of porosity
+        # included (a region's last cells may be: its rest goes into the metal beyond them);
+        # it is placed only where there is room (capacity)
+        held = np.zeros(cavity.size, bool)
+        held[flat[in_cav]] = True
+        held = held.reshape(shape)
         liquid = np.zeros(cavity.size, bool)
         liquid[flat[liquid_p]] = True
         liquid = liquid.reshape(shape)
@@ -355,7 +366,7 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
         for par, reg in regions.items():
             if par in children or reg.deficit <= 0:
                 continue
-            placed, lost = deposit(reg.deficit, prev_ids == par, metal, flat, fs, capacity())
+            placed, lost = deposit(reg.deficit, prev_ids == par, held, flat, fs, capacity())
             porosity += placed
             totals["unplaced"] += lost
             cut_off.append({"vanished_s": t, "isolated_since_s": reg.isolated_since,
@@ -385,7 +396,7 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
             if over > 0:                          # a full cell: around it, as a pore
                 seed = np.zeros(cavity.size, bool)
                 seed[flat[stray & (flat >= 0)]] = True
-                placed, lost = deposit(over, seed.reshape(shape), metal, flat, fs, capacity())
+                placed, lost = deposit(over, seed.reshape(shape), held, flat, fs, capacity())
                 porosity += placed
                 totals["unplaced"] += lost
         # fed regions take theirs from the top of their liquid

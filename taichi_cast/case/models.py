@@ -258,20 +258,24 @@ class Thermal(_Strict):
     max_flow_time: Optional[float] = Field(
         None, gt=0.0, description="switch to heat-only at this time even if still moving, s")
     stop_when_solid: bool = Field(True, description="end the run once all melt is solid")
-    free_surface_loss: bool = Field(
-        False, description="melt on a free surface (not against the mould) loses heat to the "
-                            "ambient: radiation (the material's emissivity) and convection "
-                            "(free_surface_htc), counted in the enthalpy balance")
+    free_surface_loss: Optional[bool] = Field(
+        None, description="melt on a free surface (not against the mould) loses heat to the "
+                          "ambient: radiation (the material's emissivity) and convection "
+                          "(free_surface_htc), counted in the enthalpy balance. Unset: on "
+                          "wherever heat is computed (a mould with a material, melts at "
+                          "different temperatures); true: on, and heat is computed for a melt "
+                          "on its own too; false: off")
     ambient_temperature: float = Field(20.0, description="the air above free surfaces, deg C")
     free_surface_htc: float = Field(
         10.0, ge=0.0, description="convection from a free surface to the air, W/m^2/K "
                                   "(natural convection in air: 5-25, Incropera ch. 9)")
     properties: Literal["constant", "tables"] = Field(
-        "constant", description="'tables': every material with a `table` (the presets a356, "
-                                "wcb_steel and silica_sand: the sourced wwarriner tables) takes "
-                                "c_p(T), k(T) and f_s(T) from it, the latent heat within c_p "
-                                "(taichi_cast/case/materials.py); 'constant': the constant "
-                                "values and the linear freezing range")
+        "tables", description="'tables': every material with a `table` (the presets a356, "
+                              "wcb_steel and silica_sand: the sourced wwarriner tables) takes "
+                              "c_p(T), k(T) and f_s(T) from it, the latent heat within c_p "
+                              "(taichi_cast/case/materials.py); 'constant': the constant "
+                              "values and the linear freezing range (what the analytic "
+                              "solutions of docs/validation.md assume)")
 
 
 class Defects(_Strict):

@@ -149,9 +149,11 @@ def resolve(case: Case) -> Resolved:
     thermal_mould = case.mould is not None and case.mould.material is not None
     if thermal_mould:
         temps.add(case.mould.temperature)
-    # heat moves where there is a mould, a difference of temperature or an air to lose it to
+    # heat moves where there is a mould, a difference of temperature or an air the case asks
+    # to lose it to (free_surface_loss unset is on wherever heat moves anyway: a water dam
+    # break does not start computing heat)
     thermal_active = case.thermal.enabled and (thermal_mould or len(temps) > 1
-                                               or case.thermal.free_surface_loss)
+                                               or case.thermal.free_surface_loss is True)
     warnings = []
     if c < 10.0 * v_expected * (1 - 1e-9):
         what = ("the shot's fastest gate speed" if case.inlet is not None and case.inlet.shot
@@ -248,7 +250,7 @@ def resolve_materials(case: Case, res: Resolved):
         names=[m.name for m in mats] + ["wall"], rho0=rho0, mu=mu, mu_art=mu_art,
         B=res.sound_speed ** 2 * rho0 / GAMMA, laws=laws, rho_th=rho_th,            # eq. (22)
         fs_crit=fs_crit, emissivity=np.array([m.emissivity for m in mats] + [0.0]))
-    res.surface_loss = bool(res.thermal_active and case.thermal.free_surface_loss)
+    res.surface_loss = bool(res.thermal_active and case.thermal.free_surface_loss is not False)
     if res.surface_loss:
         res.surface_kappa = free_surface_factor(case.dim, res.h0 / res.dx)
 
