@@ -379,6 +379,7 @@ def test_the_interface_coefficient_defaults_by_mould_material(tmp_path):
             lows[htc] = float(f["T"][np.isin(f["kind"], [FLUID, FROZEN])].min())
         resolved = load_case(out / "case.resolved.toml")
         assert resolved.mould.interface_htc == (1135.0 if htc is None else "perfect")
+        assert resolved.thermal.free_surface_loss is True      # unset: on, as heat is computed
     # through 1135 W/m2K about q = h dT = 6.8e5 W/m2 leaves the melt: over 20 ms that is some
     # 6 K of a 0.8 mm thermal layer, the 4.5 K superheat and a little latent heat; in perfect
     # contact the interface is near the contact temperature of the two (about 400 C) and the

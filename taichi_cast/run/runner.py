@@ -43,9 +43,15 @@ def resolved_case(case: Case, sim) -> Case:
         update["domain"] = case.domain.model_copy(update={"wall_layers": r.wall_layers})
     if case.mould is not None and case.mould.material is not None:
         # the interface coefficient used (a default by material is written out)
+        # (a temperature-dependent table stays named: its value at the liquidus is in run.json)
         mould = update.get("mould", case.mould)
+        given = case.mould.interface_htc
+        table = isinstance(given, str) and given != "perfect"
         update["mould"] = mould.model_copy(update={
-            "interface_htc": r.interface_htc if r.interface_htc > 0 else "perfect"})
+            "interface_htc": given if table else (r.interface_htc if r.interface_htc > 0
+                                                  else "perfect")})
+    # whether the free surfaces lost heat (unset: on wherever heat was computed)
+    update["thermal"] = case.thermal.model_copy(update={"free_surface_loss": bool(r.surface_loss)})
     return case.model_copy(update=update)
 
 
@@ -321,7 +327,9 @@ class RunRecorder:
                          "diffusion_dt": sim.dt_heat if sim.thermal_active else None,
                          "interface_constant": sim.interface_C,
                          "interface_htc": res.interface_htc or "perfect",
-                         "interface_htc_source": res.interface_htc_source},
+                         "interface_htc_source": res.interface_htc_source,
+                         "free_surface_loss": res.surface_loss,
+                         "property_tables": res.law_nodes},
             "end_time": self.end, "frames": 0, "steps": 0, "simulated_time": 0.0,
             "setup_s": setup_s, "wall_s": 0.0, "command": sys.argv,
             "warnings": list(res.warnings), "checkpoints": [], "resumed": self.resumed,
