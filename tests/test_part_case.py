@@ -79,7 +79,11 @@ def _check_pour(facts, run):
 
 
 @needs_reference
-@pytest.mark.parametrize("part", ["coffee_cup", "bearing_block"])
+@pytest.mark.parametrize("part", [
+    # slow (15-18 s): the bearing block pours a real part through generated gating in the
+    # default suite, and the suite is near its 10 minutes; the cup's case is still written and
+    # checked (test_reference_cup_case_is_written)
+    pytest.param("coffee_cup", marks=pytest.mark.slow), "bearing_block"])
 def test_reference_castings_poured(tmp_path, part):
     facts, run = _case_then_pour(tmp_path, REFERENCE / f"{part}.stl", "--particles", "2500")
     assert facts["gating"] == "generated"        # neither has a cup: a basin and sprue are added
@@ -92,15 +96,48 @@ def test_reference_castings_poured(tmp_path, part):
     _check_pour(facts, run)
 
 
-def test_generated_part_without_opening(tmp_path):
+@needs_reference
+def test_reference_cup_case_is_written(tmp_path):
+    """The coffee cup (no cup of its own) gets its basin and sprue in a new STL beside the
+    case; its pour is the slow parameter of test_reference_castings_poured."""
+    out = tmp_path / "part.toml"
+    r = _cli("case", REFERENCE / "coffee_cup.stl", "--out", out, "--json", "--particles", "2500",
+             cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    facts = json.loads(r.stdout)
+    assert facts["gating"] == "generated"
+    assert facts["expected_fill_time_s"] == pytest.approx(1.8 * facts["mass_kg"] ** 0.5)
+    assert facts["stl"].endswith("part_casting.stl") and (tmp_path / "part_casting.stl").exists()
+    assert load_case(str(out)).inlet is not None
+
+
+def _bracket_case(tmp_path):
     stl = bracket(tmp_path / "bracket.stl")
-    facts, run = _case_then_pour(tmp_path, stl, "--particles", "2000")
+    out = tmp_path / "part.toml"
+    r = _cli("case", stl, "--out", out, "--json", "--particles", "2000", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    facts = json.loads(r.stdout)
     assert facts["gating"] == "generated"
     g = facts["gating_detail"]
     # the upright (10 mm) is narrower than the 4-spacing sprue: it lands on the base's top
     assert g["sprue_diameter_m"] >= 4 * facts["spacing_m"]
     assert g["landing_z_m"] < 0.03
-    _check_pour(facts, run)
+    return facts, out
+
+
+def test_generated_gating_of_a_part_without_opening(tmp_path):
+    _bracket_case(tmp_path)
+
+
+@pytest.mark.slow
+def test_generated_part_without_opening_pours(tmp_path):
+    """Slow (22-26 s): pours into generated gating run in the default suite on the bearing
+    block and through a part's narrow top (test_inflow.py); this is the bracket's own pour."""
+    facts, out = _bracket_case(tmp_path)
+    r = _cli("run", out, "--end-time", POUR_S, "--no-render", "--quiet", "--out",
+             tmp_path / "run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    _check_pour(facts, json.loads((tmp_path / "run" / "run.json").read_text()))
 
 
 def test_part_with_its_own_cup_is_poured_there(tmp_path):

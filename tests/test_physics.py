@@ -205,11 +205,14 @@ def _heavy_tank(water_first, dx=0.0025):
         "materials": {"heavy": {"base": "water", "density": 2500.0}}, "fluid": blocks})
 
 
+@pytest.mark.slow
 def test_walls_meet_a_second_melt_as_that_melt():
     """The walls carry the first melt's material. A denser second melt on them rests as it does
     alone: its bottom row and its left column within 0.05 dx of the single-melt tank's after
     0.5 s. (When the walls took water's density, the wall pressure term pushed the dense melt
-    6 x too hard and the tank went unstable at step 125.)"""
+    6 x too hard and the tank went unstable at step 125.) Slow (18-31 s, two tanks compiled):
+    the suite reached its 10 minutes; every bundled case has one melt (thin_lid_shot_2d three
+    of one alloy)."""
     dx = 0.0025
     rows = []
     for water_first in (False, True):
