@@ -77,7 +77,7 @@ def test_conduction_beside_walls_that_do_not_conduct_conserves_enthalpy_and_lose
     assert after["T"][cold].mean() > 650.0 + 1.0                           # heat did move
 
 
-def test_the_loss_is_on_by_default_wherever_heat_moves_and_starts_heat_only_when_asked():
+def test_the_loss_is_on_by_default_where_heat_moves_and_heats_a_lone_melt_only_when_asked():
     """Unset, free_surface_loss is on in every case that computes heat (a casting) and computes
     none where nothing else would (a water dam break stays isothermal); true computes heat for a
     melt on its own; false turns it off. Unset survives the dump a run folder and a sweep keep."""
