@@ -42,13 +42,13 @@ def melt_heat(out: Path) -> float:
     sum of m (H(T_first) - H(T_last)) with the run's own H(T) laws, the poured particles from
     the inlet's temperature."""
     from taichi_cast.case import load_case
-    from taichi_cast.case.materials import enthalpy, phase_law, table_law
+    from taichi_cast.case.materials import enthalpy, material_law
     from taichi_cast.kinds import WALL
     from taichi_cast.post.folder import RunFolder
     case = load_case(out / "case.resolved.toml")
     tables = case.thermal.properties == "tables"
     # the melts' laws in the solver's material order (setup/resolve.resolve_materials)
-    laws = [table_law(m) if tables and m.table else phase_law(m) for m in case.fluid_materials()]
+    laws = [material_law(m, tables) for m in case.fluid_materials()]
     folder = RunFolder(out)
     last = folder.frame(-1, keys=("kind", "T", "mass", "material"))
     first = folder.frame(0, keys=("kind", "T"))

@@ -470,6 +470,15 @@ def table_law(mat: Material, as_mould: bool = False, base: Path | None = None) -
                     tuple(np.interp(T, k_T, k)), float(c[0]), float(c[-1]))
 
 
+def material_law(mat: Material, tables: bool, as_mould: bool = False):
+    """The H(T) law a run gives `mat`: its table's (TableLaw) where [thermal] properties =
+    "tables" and it has one, else the constant law (PhaseLaw). A table that cannot be used
+    raises TableError."""
+    if tables and mat.table:
+        return table_law(mat, as_mould=as_mould)
+    return phase_law(mat, as_mould=as_mould)
+
+
 def law_nodes(law) -> TableLaw:
     """Any law as nodes: a TableLaw as it is; the constant law (PhaseLaw) exactly, as the
     piecewise-linear H(T) it is (solidus and liquidus nodes, c_s below, c_l above; a pure metal

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..case import Case, dump_case
+from ..case.models import INTERFACE_TABLES
 from ..errors import InstabilityError, RunInterrupted, TaichiCastError
 from ..post.folder import RunFolder
 from ..post.results import history_row
@@ -46,10 +47,9 @@ def resolved_case(case: Case, sim) -> Case:
         # (a temperature-dependent table stays named: its value at the liquidus is in run.json)
         mould = update.get("mould", case.mould)
         given = case.mould.interface_htc
-        table = isinstance(given, str) and given != "perfect"
         update["mould"] = mould.model_copy(update={
-            "interface_htc": given if table else (r.interface_htc if r.interface_htc > 0
-                                                  else "perfect")})
+            "interface_htc": given if given in INTERFACE_TABLES else (
+                r.interface_htc if r.interface_htc > 0 else "perfect")})
     # whether the free surfaces lost heat (unset: on wherever heat was computed)
     update["thermal"] = case.thermal.model_copy(update={"free_surface_loss": bool(r.surface_loss)})
     return case.model_copy(update=update)
@@ -110,9 +110,9 @@ def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False
             print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
                   f"{info['ms_per_frame']:.0f} ms per frame, the melt as {info['style']} "
                   f"({info['style_reason']})", file=sys.stderr)
-    from ..post.results import history_plot, result_maps, solidification_view, surface_maps
+    from ..post.results import (history_plot, porosity_maps, result_maps, solidification_view,
+                                surface_maps)
     done["pictures"] = [result_maps(out), history_plot(out)]
-    from ..post.results import porosity_maps
     porosity = porosity_maps(out)                   # after the feeding analysis; else None
     if porosity:
         done["pictures"].append(porosity)

@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..case import Case
+from ..case.models import INTERFACE_TABLES
 from ..errors import CaseError, ResourceError
-from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc, phase_law,
-                              table_law)
+from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc,
+                              material_law)
 from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy
 from . import lattice
 from .inflow import plan_inlet
@@ -189,12 +190,10 @@ def resolve_materials(case: Case, res: Resolved):
     tables = case.thermal.properties == "tables"
 
     def law_of(m, as_mould=False):
-        if tables and m.table:
-            try:
-                return table_law(m, as_mould=as_mould)
-            except TableError as err:
-                raise CaseError(f"materials.{m.name}: {err}") from None
-        return phase_law(m, as_mould=as_mould)
+        try:
+            return material_law(m, tables, as_mould=as_mould)
+        except TableError as err:
+            raise CaseError(f"materials.{m.name}: {err}") from None
     laws: list = [law_of(m) for m in mats]
     rho_th = [m.density for m in mats]
     if mould is not None:
@@ -218,11 +217,11 @@ def resolve_materials(case: Case, res: Resolved):
                    if (res.thermal_active and limits) else 1e30)
     res.interface_C = interface_constant(case.dim, res.dx, res.h0)
     if mould is not None:
-        res.interface_htc, res.interface_htc_source = _interface_htc(case, mats[0])
-        given = case.mould.interface_htc
-        if isinstance(given, str) and given != "perfect":
-            T, h = interface_table(given)
+        if case.mould.interface_htc in INTERFACE_TABLES:
+            T, h = interface_table(case.mould.interface_htc)
             res.interface_points = tuple(zip(map(float, T), map(float, h)))
+        res.interface_htc, res.interface_htc_source = _interface_htc(case, mats[0],
+                                                                     res.interface_points)
     # mechanical properties per material: walls take the (first) liquid's rho0 so that the
     # dynamic boundary pressure balances it (Crespo et al. 2007)
     rho0 = np.array([m.density for m in mats] + [mats[0].density])
@@ -341,14 +340,15 @@ def prepare(case: Case, use_cache: bool = True, log=None):
     return derived, sampled
 
 
-def _interface_htc(case: Case, melt) -> tuple[float, str]:
-    """The metal/mould coefficient: as given, "perfect" (0 here), or the default for the mould
+def _interface_htc(case: Case, melt, points=None) -> tuple[float, str]:
+    """The metal/mould coefficient: as given, "perfect" (0 here), a table's value at the melt's
+    liquidus (`points`, the table's (T, h) read by the caller), or the default for the mould
     material (a [materials] entry takes its base preset's) and the first melt."""
     given = case.mould.interface_htc
     if given == "perfect":
         return 0.0, "perfect contact (mould.interface_htc = \"perfect\")"
-    if isinstance(given, str):                 # a table h(T): its value at the liquidus here
-        T, h = interface_table(given)
+    if points is not None:                     # a table h(T): its value at the liquidus here
+        T, h = np.array(points).T
         at = melt.liquidus if melt.liquidus is not None else float(T[0])
         return float(np.interp(at, T, h)), (f"wwarriner {given}.txt, h(T of the melt) from "
                                             f"{h.min():g} to {h.max():g} W/m^2/K; "
