@@ -142,13 +142,13 @@ def test_a_temperature_dependent_interface_coefficient_follows_the_melt():
                                           f"mould.interface_htc={htc}",
                                           f"fluid[0].temperature={T_melt}"]))
         sim.begin()
+        start = sim.snapshot()               # H at the start, on the run's own law (the tables)
         for _ in range(8):
             sim.step()
         snap = sim.snapshot()
         melt = np.isin(snap["kind"], MELT_KINDS)
-        return float(np.sum(snap["mass"][melt] * (H0[T_melt] - snap["H"][melt]))), snap
+        return float(np.sum(snap["mass"][melt] * (start["H"][melt] - snap["H"][melt]))), snap
 
-    H0 = {T: float(enthalpy(phase_law(PRESETS["a356"]), T)) for T in (700.0, 620.0)}
     hot_table, snap = heat_out('"al_sand_htc"', 700.0)
     melt = np.isin(snap["kind"], MELT_KINDS)
     assert snap["T"][melt].min() > 650.0
