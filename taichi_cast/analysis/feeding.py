@@ -58,8 +58,8 @@ import numpy as np
 from scipy import ndimage
 
 from ..kinds import MELT_KINDS
-from .feeding_report import REGION_MIN_FRACTION, _cells, _face, build_report, headline, \
-    pipes, porosity_regions, summary_line
+from .feeding_report import REGION_MIN_FRACTION, _cells, _face, build_report, fraction, \
+    headline, pipes, porosity_regions, summary_line
 
 __all__ = ["FeedingError", "FeedingMaterials", "FeedingResult", "liquid_regions", "drain_top",
            "deposit", "analyse_frames", "analyse_run", "materials_of_run", "write_porosity",
@@ -199,6 +199,14 @@ def deposit(volume: float, seed: np.ndarray, reach: np.ndarray, cell_of: np.ndar
 
 
 # ----------------------------------------------------------------------- the analysis
+def _marked(flat: np.ndarray, which: np.ndarray, shape) -> np.ndarray:
+    """The lattice (of `shape`) with the cells of the particles `which` set (flat: each
+    particle's flat cell index, >= 0 for those)."""
+    cells = np.zeros(int(np.prod(shape)), bool)
+    cells[flat[which]] = True
+    return cells.reshape(shape)
+
+
 @dataclass
 class _Region:
     parent: int                 # id of the region it came from in the previous frame (0: new)
@@ -277,18 +285,12 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
         drained = left_frac <= _EMPTY
         metal_p = in_cav & ~drained
         liquid_p = metal_p & (fs < limit)
-        metal = np.zeros(cavity.size, bool)
-        metal[flat[metal_p]] = True
-        metal = metal.reshape(shape)
+        metal = _marked(flat, metal_p, shape)
         # porosity spreads through every cell holding melt, those already full of porosity
         # included (a region's last cells may be: its rest goes into the metal beyond them);
         # it is placed only where there is room (capacity)
-        held = np.zeros(cavity.size, bool)
-        held[flat[in_cav]] = True
-        held = held.reshape(shape)
-        liquid = np.zeros(cavity.size, bool)
-        liquid[flat[liquid_p]] = True
-        liquid = liquid.reshape(shape)
+        held = _marked(flat, in_cav, shape)
+        liquid = _marked(flat, liquid_p, shape)
 
         labels, n_lab, fed_raw = liquid_regions(liquid, metal, cavity, open_top)
         # each region now comes from the region of the previous frame it overlaps most
@@ -394,9 +396,8 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
             totals["dispersed"] += float(fit[stray].sum())
             over = float((charge - fit)[stray].sum())
             if over > 0:                          # a full cell: around it, as a pore
-                seed = np.zeros(cavity.size, bool)
-                seed[flat[stray & (flat >= 0)]] = True
-                placed, lost = deposit(over, seed.reshape(shape), held, flat, fs, capacity())
+                seed = _marked(flat, stray & (flat >= 0), shape)
+                placed, lost = deposit(over, seed, held, flat, fs, capacity())
                 porosity += placed
                 totals["unplaced"] += lost
         # fed regions take theirs from the top of their liquid
@@ -423,9 +424,8 @@ def analyse_frames(frames: Iterable[dict], *, cavity: np.ndarray, open_top: np.n
                           pending=pending, cavity=cavity, origin=origin, dx=dx, up_axis=up_axis,
                           up_sign=up_sign, cut_off=cut_off, materials=materials,
                           complete=all_solid and pending == 0)
-    frac = lambda v: np.where(volume > 0, v / np.where(volume > 0, volume, 1.0), 0.0)
-    return FeedingResult(report=report, porosity=np.clip(frac(porosity), 0, 1),
-                         pipe=np.clip(frac(pipe), 0, 1), volume=volume,
+    return FeedingResult(report=report, porosity=np.clip(fraction(porosity, volume), 0, 1),
+                         pipe=np.clip(fraction(pipe, volume), 0, 1), volume=volume,
                          x=np.asarray(snap["x"], float))
 
 

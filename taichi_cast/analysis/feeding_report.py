@@ -33,6 +33,30 @@ def _cells(x: np.ndarray, origin: np.ndarray, dx: float, shape) -> tuple[np.ndar
     return idx, flat
 
 
+def fraction(v: np.ndarray, volume: np.ndarray) -> np.ndarray:
+    """v / volume per particle, 0 where the volume is 0 (no melt there)."""
+    return np.where(volume > 0, v / np.where(volume > 0, volume, 1.0), 0.0)
+
+
+def volume_unit(dim: int) -> tuple[str, float]:
+    """The unit the reports give volumes in and its factor from m3: cm3, or cm2 of the section
+    (m3 per metre of depth) in 2D."""
+    return ("cm3", 1e6) if dim == 3 else ("cm2", 1e4)
+
+
+def _label_particles(x, hit, cavity_shape, origin, dx):
+    """Face-connected lattice regions of the cells holding a `hit` particle: (idx, labels, n,
+    each particle's label: 0 where not hit or outside the lattice)."""
+    idx, flat = _cells(x, np.asarray(origin, float), dx, cavity_shape)
+    hit = hit & (flat >= 0)
+    mask = np.zeros(int(np.prod(cavity_shape)), bool)
+    mask[flat[hit]] = True
+    labels, n = ndimage.label(mask.reshape(cavity_shape), structure=_face(len(cavity_shape)))
+    lab = np.zeros(len(x), np.int64)
+    lab[hit] = labels.ravel()[flat[hit]]
+    return idx, labels, n, lab
+
+
 # ----------------------------------------------------------------------- the report
 def _up(x: np.ndarray, up_axis: int, up_sign: float) -> np.ndarray:
     return x[:, up_axis] * (1.0 if up_sign >= 0 else -1.0)
@@ -48,17 +72,8 @@ def porosity_regions(x: np.ndarray, porosity_m3: np.ndarray, volume: np.ndarray,
     is at least `min_fraction`, largest volume first; each {volume_m3, centroid_m (weighted by
     pore volume), bbox_m ([min], [max] of the particles' positions), particles, cells,
     max_fraction}."""
-    frac = np.where(volume > 0, porosity_m3 / np.where(volume > 0, volume, 1.0), 0.0)
-    idx, flat = _cells(x, np.asarray(origin, float), dx, cavity_shape)
-    hit = (frac >= min_fraction) & (flat >= 0)
-    mask = np.zeros(int(np.prod(cavity_shape)), bool)
-    mask[flat[hit]] = True
-    labels, n = ndimage.label(mask.reshape(cavity_shape), structure=_face(len(cavity_shape)))
-    if n == 0:
-        return []
-    lab = np.zeros(len(x), np.int64)
-    lab[flat >= 0] = labels.ravel()[flat[flat >= 0]]
-    lab[~hit] = 0
+    frac = fraction(porosity_m3, volume)
+    _, labels, n, lab = _label_particles(x, frac >= min_fraction, cavity_shape, origin, dx)
     out = []
     for k in range(1, n + 1):
         mine = lab == k
@@ -77,15 +92,8 @@ def pipes(x: np.ndarray, pipe_m3: np.ndarray, volume: np.ndarray, cavity_shape, 
     {volume_m3, depth_m (from the top of the metal there to the lowest emptied level),
     mean_depth_m (volume over the pipe's area at its top), top_m, bottom_m (along up),
     centroid_m, bbox_m, particles, surface_m (its width at the top in 2D, area in 3D)}."""
-    frac = np.where(volume > 0, pipe_m3 / np.where(volume > 0, volume, 1.0), 0.0)
-    idx, flat = _cells(x, np.asarray(origin, float), dx, cavity_shape)
-    hit = (pipe_m3 > 0) & (flat >= 0)
-    mask = np.zeros(int(np.prod(cavity_shape)), bool)
-    mask[flat[hit]] = True
-    labels, n = ndimage.label(mask.reshape(cavity_shape), structure=_face(len(cavity_shape)))
-    lab = np.zeros(len(x), np.int64)
-    lab[flat >= 0] = labels.ravel()[flat[flat >= 0]]
-    lab[~hit] = 0
+    frac = fraction(pipe_m3, volume)
+    idx, _, n, lab = _label_particles(x, pipe_m3 > 0, cavity_shape, origin, dx)
     up = _up(x, up_axis, up_sign)
     dim = len(cavity_shape)
     out = []
@@ -143,8 +151,7 @@ def build_report(*, t, frames, x, volume, porosity, pipe, totals, pending, cavit
 def headline(report: dict) -> dict:
     """summary.json's `feeding`: porosity and pipe in cm3 (cm2 of the section in 2D), the
     deepest pipe in mm, where the largest cavity is, and the balance."""
-    dim = report["dim"]
-    unit, scale = ("cm3", 1e6) if dim == 3 else ("cm2", 1e4)
+    unit, scale = volume_unit(report["dim"])
     biggest = report["porosity_regions"][0] if report["porosity_regions"] else None
     pipe = report["pipes"][0] if report["pipes"] else None
     return {
@@ -165,7 +172,7 @@ def summary_line(report: dict) -> str:
     """One line for `taichi-cast run`: porosity, where, and the pipe."""
     h = headline(report)
     dim = report["dim"]
-    unit = "cm3" if dim == 3 else "cm2"
+    unit = volume_unit(dim)[0]
     words = [f"shrinkage porosity {h[f'porosity_{unit}']:.3g} {unit}"
              + (" (2D section)" if dim == 2 else "")]
     if h["largest_porosity_at_m"] is not None:

@@ -204,8 +204,8 @@ def porosity_panels(folder: RunFolder, ax_porosity, ax_niyama, fig, size=None) -
 
 def porosity_text(report: dict) -> str:
     """The feeding numbers as two lines of text (units: cm3, or cm2 of the section in 2D)."""
-    dim = report["dim"]
-    unit, scale = ("cm3", 1e6) if dim == 3 else ("cm2", 1e4)
+    from ..analysis.feeding_report import volume_unit
+    unit, scale = volume_unit(report["dim"])
     lines = [f"shrinkage {report['shrinkage_m3'] * scale:.3g} {unit}: porosity "
              f"{report['porosity_m3'] * scale:.3g} {unit} ({report['macro_porosity_m3'] * scale:.3g}"
              f" in {report['regions']} cavit{'y' if report['regions'] == 1 else 'ies'}), pipe "
