@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .analysis import defect_watch, health, numerics, summaries
-from .kinds import FLUID, INLET, MELT_KINDS
+from .kinds import FLUID, FROZEN, INLET, MELT_KINDS
 from .setup.resolve import inlet_area
 
 DEFECT_MIN_CELLS = 3    # a defect region spans at least 3^d lattice cells: smaller pockets are
@@ -73,6 +73,7 @@ class Reports:
         self.fill.state.history.append([self.t, self.fill_fraction])
         if self.pour is not None:
             self.pour.record_shot(self.t)
+            self.pour.record_rate(self.t)
         if self.stage != "flow":
             return
         # one copy of kinds (and positions) per frame for every watch
@@ -98,7 +99,25 @@ class Reports:
         self.viscosity_watch.add(numerics.viscosity_ratio(mu, mu_art + mu_t))
 
     def numerics_summary(self) -> dict:
-        return {"viscosity_ratio": self.viscosity_watch.summary()}
+        return {"viscosity_ratio": self.viscosity_watch.summary(),
+                "compaction": self.compaction()}
+
+    def compaction(self) -> dict | None:
+        """How dense the melt is by its particles' arrangement (issue 27): over the melt whose
+        support is full (no free surface within it), the mean and 5th percentile of its
+        neighbour sum over rho0 (1: as dense as a lattice at rest), and the mean gap between the
+        liquid's density and that sum, |rho - sum| / rho0 (analysis/numerics.py)."""
+        na = self.n_active
+        if self.n_fluid == 0 and self.emitted == 0:
+            return None
+        self.grid.build(na)
+        ratio = np.zeros(na, dtype=np.float32)
+        full = np.zeros(na, dtype=np.int32)
+        self.flow.arrangement(na, ratio, full)
+        kind = self.props.kind.to_numpy()[:na]
+        rho0 = self.res.materials.rho0[self.props.material.to_numpy()[:na]]
+        rho = self.state.rho.to_numpy()[:na] / rho0
+        return numerics.compaction(ratio, full.astype(bool), kind == FLUID, rho)
 
     def _watch_walls(self, x, kind):
         """Per frame of the flow stage, for STL moulds: melt in a lattice cell that is neither
@@ -164,7 +183,8 @@ class Reports:
             pour_over=self.pour_over,
             front_contacts=int(self.fields.tally.front_meetings[None]),
             ever_trapped=w.ever_trapped, entrapment_first=w.entrapment_first,
-            entrapment_peak=w.entrapment_peak)
+            entrapment_peak=w.entrapment_peak,
+            fill_fraction=self.fill_fraction if self.pour is not None else None)
 
     def thermal_mass(self) -> np.ndarray:
         """Per particle (memory order) the mass that carries its enthalpy, kg (per metre in 2D):
@@ -222,7 +242,29 @@ class Reports:
             plunger_travel=ps.plunger_travel if ps else 0.0,
             shot_history=ps.shot_history if ps else [],
             heat_only_reason=self.stage_state.heat_only_reason,
-            cup=self.fill.opening_cells > 0)
+            cup=self.fill.opening_cells > 0, by_volume=self.fill_by_volume(),
+            pourer=(ps and self.pour.regulated and {
+                "ended_by": ps.ended_by, "throttle_now": ps.throttle,
+                "capacity_kg": self.pour.capacity_mass,
+                "rate_history": ps.rate_history}) or None)
+
+    def fill_by_volume(self) -> float:
+        """The melt in the cavity's cells, at its own density (sum m / rho), over the cavity's
+        volume: with melt at rho0 the same as the fill by mass; melt poured too thin fills
+        more by volume than by mass."""
+        na = self.n_active
+        kind = self.props.kind.to_numpy()[:na]
+        melt = (kind == FLUID) | (kind == FROZEN)
+        if not melt.any():
+            return 0.0
+        x = self.state.x.to_numpy()[:na][melt]
+        vol = (self.props.mass.to_numpy()[:na][melt].astype(np.float64)
+               / self.state.rho.to_numpy()[:na][melt])
+        cells = np.floor((x - np.asarray(self.case.domain.lower)) / self.res.dx).astype(np.int64)
+        shape = np.asarray(self.cavity_mask.shape)
+        inside = np.all((cells >= 0) & (cells < shape), axis=1)
+        inside[inside] = self.cavity_mask[tuple(cells[inside].T)]
+        return float(vol[inside].sum() / (self.cavity_mask.sum() * self.res.dx ** self.dim))
 
     def behind_inlet(self) -> int:
         """Particles emitted into the inlet's buffer that have not crossed its plane yet."""

@@ -38,7 +38,7 @@ from .solver.fill import Fill
 from .solver.flow import VERLET_EULER_EVERY, Flow
 from .solver.fronts import Fronts
 from .solver.neighbours import NeighbourGrid
-from .solver.pour import CLOSED, Inflow, PourDriver
+from .solver.pour import CLOSED, ENDED_BASIN, Inflow, PourDriver
 from .solver.thermal import Thermal
 
 
@@ -109,7 +109,9 @@ class Simulation(Reports):
         self.boundary = Boundary(f, self.grid, res)
         self.fronts = Fronts(f, self.grid, res, sw, case)
         self.fill = Fill(f, layout, res, case)
-        self.pour = PourDriver(layout.inlet, self.inflow, f, res, case) if layout.inlet else None
+        self.pour = (PourDriver(layout.inlet, self.inflow, f, res, case,
+                                capacity_particles=int(layout.cavity_mask.sum()))
+                     if layout.inlet else None)
         mass = f.upload(layout, res, case)
         if arch == "vulkan":
             self._check_layout()
@@ -165,7 +167,10 @@ class Simulation(Reports):
             if self.fronts.due(clock.flow_steps):
                 self.fronts.check(n)                            # P7 fronts meeting (cold shuts)
             euler = int(clock.flow_steps % VERLET_EULER_EVERY == 0)
-            clock.t = self.flow.integrate(n, target, euler)     # P8 time step, Verlet, exits
+            reinit = int(self.res.reinit_every > 0 and clock.flow_steps > 0
+                         and clock.flow_steps % self.res.reinit_every == 0)
+            clock.t = self.flow.integrate(n, target, euler,     # P8 time step, Verlet, exits,
+                                          reinit)               #    density from the arrangement
             clock.flow_steps += 1
         clock.steps += 1
         if self.pour is not None and self.stage == "flow":    # P9 inflow
@@ -182,11 +187,16 @@ class Simulation(Reports):
         """Between steps: the watchdog, the fill, the stage (flow -> heat-only)."""
         self.check_health()
         self.update_fill()
+        if self.pour is not None and self.stage == "flow":
+            self.pour.regulate(self.t, self.fill.basin_share())      # the pourer (pour.py)
+            if self.pour.state.ended_by == ENDED_BASIN:
+                self.fill.mark_full(self.t, ENDED_BASIN)
         self._check_stage()
 
     def update_fill(self):
         return self.fill.update(self.n_active, self.t,
-                                poured=self.pour is not None and self.pour.state.emitted > 0)
+                                poured=self.pour is not None and self.pour.state.emitted > 0,
+                                regulated=self.pour is not None and self.pour.regulated)
 
     def enter_heat_only(self, reason: str):
         """Stop the flow and continue with conduction only (see the module docstring)."""

@@ -166,9 +166,10 @@ def _part_with_a_narrow_top(path):
 
 def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_path):
     """The stream covers the part's whole opening (the fin's top): there is no cup, so the
-    cup-full rule is off, and the pour goes on until the melt backs up into the stream (its
-    pressure there above twice the stream's stagnation pressure), with the cavity nearly full:
-    fill.ended_by says so and the mass poured is the melt in the part."""
+    pourer's signal is the melt backing up into the stream (its pressure there above twice the
+    stream's stagnation pressure), which throttles the pour rather than stopping it: the part
+    fills to the threshold, fill.ended_by says so and the mass poured is the melt in the
+    part."""
     stl = tmp_path / "fin.stl"
     _part_with_a_narrow_top(stl)
     case = case_from_dict({
@@ -185,8 +186,8 @@ def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_pat
     sim.run()
     fill = sim.fill_summary()
     assert fill["cup_full_rule"] is False
-    assert fill["filled_by"] == fill["ended_by"] == "backed up to the inlet"
-    assert fill["fill_fraction"] > 0.8
+    assert fill["filled_by"] == fill["ended_by"] == "fill threshold"
+    assert fill["fill_fraction"] >= 0.95
     # it poured on as long as the stream entered freely: 0.82 kg/m fit in the part
     assert fill["mass_poured_kg"] > 0.8 * 0.824e-3 * 998.2
 
@@ -202,8 +203,9 @@ def test_a_pour_that_stops_short_is_not_plainly_completed(tmp_path, capsys):
     m = run_case(case, tmp_path / "o", quiet=True, render=False)
     pct = 100 * m["fill"]["fill_fraction"]
     assert 3 < pct < 30
-    assert m["status"] == f"completed (fill incomplete: {pct:.3g} %)"
+    assert m["status"] == f"completed (filled {pct:.1f} % of the cavity)"
     assert m["fill"]["ended_by"] == "inlet stop_time"
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["fill_ended_by"] == "inlet stop_time" and summary["status"] == m["status"]
-    assert "the pour ended (inlet stop_time) with the cavity" in capsys.readouterr().err
+    assert f"the pour ended (inlet stop_time) with {pct:.1f} % of the cavity filled" in \
+        capsys.readouterr().err

@@ -75,7 +75,7 @@ def _check_pour(facts, run):
     hist = np.asarray(fill["history"])
     assert hist[-1, 1] > 0.02 and np.all(np.diff(hist[:, 1]) >= -1e-3)   # the fill rises
     assert fill["ended_by"] == "end_time" and fill["filled_by"] is None    # no false "cup full"
-    assert run["status"].startswith("completed (fill incomplete")
+    assert run["status"].startswith("completed (filled ")
 
 
 @needs_reference

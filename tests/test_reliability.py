@@ -98,7 +98,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
     r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK)
     assert r.returncode == 0, r.stderr
     m = json.loads((cut / "run.json").read_text())
-    assert m["status"].startswith("completed (fill incomplete") and m["resumed"]["frame"] >= 2
+    assert m["status"].startswith("completed (filled ") and m["resumed"]["frame"] >= 2
     assert m["resumed"]["t"] >= 0.02                  # the pour was under way
     if len(kept) == 2:
         assert m["resumed"]["skipped_damaged"] == [str(newest)]
@@ -127,7 +127,7 @@ def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
     r = _cli(*line[1:], "--quiet")
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "run.json").read_text())
-    assert m["status"].startswith("completed (fill incomplete") and m["frames"] == 7
+    assert m["status"].startswith("completed (filled ") and m["frames"] == 7
     assert iio.get_reader(out / "temperature.mp4").count_frames() == 7
 
 

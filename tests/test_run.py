@@ -48,8 +48,9 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     manifest = json.loads((out / "run.json").read_text())
     # a pour 2 ms in has not filled its mould, and says so
     pour = manifest["fill"].get("ended_by") is not None
-    pct = f"{100 * manifest['fill']['fill_fraction']:.3g} %"
-    assert manifest["status"] == (f"completed (fill incomplete: {pct})" if pour else "completed")
+    pct = f"{100 * manifest['fill']['fill_fraction']:.1f} %"
+    assert manifest["status"] == (f"completed (filled {pct} of the cavity)" if pour
+                                  else "completed")
     assert manifest["fill"]["ended_by"] == ("end_time" if pour else None)
     assert manifest["simulated_time"] == pytest.approx(0.002)
     poured = manifest["fill"].get("mass_poured_kg", 0.0)
@@ -113,7 +114,7 @@ def test_quick_runs_a_case_coarse_and_short_with_every_output(tmp_path):
     assert resolved["sph"]["spacing"] == pytest.approx(0.003)          # twice the case's
     m = json.loads((out / "run.json").read_text())
     # 0.05 s of a pour that takes seconds: honest about it (issue 16)
-    assert m["status"].startswith("completed (fill incomplete: ")
+    assert m["status"].startswith("completed (filled ")
     assert m["fill"]["ended_by"] == "end_time" and m["simulated_time"] == pytest.approx(0.05)
     assert m["frames"] >= 3 and m["fill"]["particles_emitted"] > 0
     assert (out / "fill_map.npz").is_file()

@@ -74,7 +74,7 @@ def test_the_eddy_viscosity_takes_its_share_of_the_time_step():
     sim.grid.build(n)
     sim.flow.equation_of_state(n, 0)
     sim.flow.rates(n)
-    sim.flow.integrate(n, 1.0, 1)
+    sim.flow.integrate(n, 1.0, 1, 0)
     nu_t = sim.res.sps_coefficient * 5e6
     want = 0.125 * sim.res.h0 ** 2 / (sim.res.nu_max + nu_t)
     cfl = sim.res.dt_cfl_c / sim.res.sound_speed

@@ -153,14 +153,17 @@ def defect_summary(*, x: np.ndarray, kind: np.ndarray, t_cold_shut: np.ndarray,
                    opening: np.ndarray | None, origin: np.ndarray, dx: float, min_cells: int,
                    fill_threshold: float, cold_shut_margin: float, pour_over: bool,
                    front_contacts: int, ever_trapped: np.ndarray,
-                   entrapment_first: float | None, entrapment_peak: dict) -> dict:
+                   entrapment_first: float | None, entrapment_peak: dict,
+                   fill_fraction: float | None = None) -> dict:
     """Misrun, cold shuts and trapped air (summary.json): flags, where, when.
 
     x, kind, t_cold_shut, entrapment: the last snapshot (particles in id order; entrapment its
     per-particle flag); maps: DefectWatch.defect_maps of that state; arrival: when each cavity
     cell first held melt (-1: never); opening: an STL mould's pouring opening (None without
     one); pour_over: nothing is poured any more; front_contacts: melt fronts that met (any
-    temperature); ever_trapped, entrapment_first, entrapment_peak: what the watch collected.
+    temperature); ever_trapped, entrapment_first, entrapment_peak: what the watch collected;
+    fill_fraction: the fill by mass (solver/fill.py), so that a pour that stopped short is never
+    called filled because the melt it has touches every part of the cavity.
     """
     from scipy import ndimage
 
@@ -208,6 +211,10 @@ def defect_summary(*, x: np.ndarray, kind: np.ndarray, t_cold_shut: np.ndarray,
     elif unfilled_frac > 1.0 - fill_threshold:
         why = (f"{unfilled_frac * 100:.1f} % of the cavity never reached, but the melt around "
                f"it is still liquid: trapped air, too little metal, or a run ended early")
+    elif fill_fraction is not None and fill_fraction < fill_threshold:
+        why = (f"every part of the cavity was reached, but the melt fills "
+               f"{fill_fraction * 100:.1f} % of it (process.fill_threshold "
+               f"{fill_threshold * 100:.3g} %)")
     else:
         why = "the cavity filled"
     cold = t_cold_shut >= 0

@@ -60,3 +60,33 @@ def viscosity_ratio(mu_total: np.ndarray, mu_numerical: np.ndarray) -> np.ndarra
     phys = mu_total - mu_numerical
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(phys > 0, mu_numerical / phys, np.nan)
+
+
+COMPACTION_WARN = 0.97     # melt this much thinner than its arrangement at rest: a warning
+
+
+def compaction(ratio: np.ndarray, full: np.ndarray, liquid: np.ndarray,
+               rho_over_rho0: np.ndarray) -> dict | None:
+    """run.json numerics.compaction (issue 27): per melt particle with a full support, its
+    neighbour sum over rho0 (solver/flow.py arrangement: 1 for melt as dense as a lattice at
+    rest); the mean and 5th percentile, and for the liquid among them the mean gap between its
+    continuity density and that sum. Poured melt that keeps the gap it entered with claims more
+    volume than its mass: below COMPACTION_WARN the result carries a warning. None without melt
+    of full support."""
+    full = np.asarray(full, bool)
+    if not full.any():
+        return None
+    r = np.asarray(ratio, np.float64)[full]
+    wet = full & np.asarray(liquid, bool)
+    gap = (float(np.mean(np.abs(np.asarray(rho_over_rho0, np.float64)[wet]
+                                - np.asarray(ratio, np.float64)[wet])))
+           if wet.any() else None)
+    out = {"mean": float(r.mean()), "p5": float(np.percentile(r, 5)), "density_gap": gap,
+           "particles": int(full.sum()),
+           "what": "neighbour sum of the melt with a full support, over rho0 (1 = as dense as "
+                   "a lattice at rest); density_gap: mean |rho - sum| / rho0 of its liquid"}
+    if out["mean"] < COMPACTION_WARN:
+        out["warning"] = (f"the melt is {100 * (1 - out['mean']):.1f} % less dense than its "
+                          f"particles at rest: it takes more volume than its mass (set "
+                          f"sph.density_reinit_every, the default 20, rather than 0)")
+    return out

@@ -60,12 +60,15 @@ def outflow_summary(names: list[str], count: np.ndarray, mass: np.ndarray, heat:
 # ----------------------------------------------------------- fill
 def pour_ended_by(*, fill_time: float | None, fill_reason: str | None, plan,
                   pour_stopped_at: float | None, pool_exhausted_at: float | None,
-                  heat_only_reason: str | None) -> str | None:
-    """Why the pour ended, for `fill.ended_by`: the fill (threshold or cup full), the pool of
+                  heat_only_reason: str | None, pourer_ended_by: str | None = None) -> str | None:
+    """Why the pour ended, for `fill.ended_by`: the fill (threshold, cup or basin full), the
+    pourer (the cavity's capacity poured, the basin standing full: solver/pour.py), the pool of
     particles running out, the inlet's own stop (time or mass), the flow stopping (heat-only
     stage), or the run's end while it still poured ("end_time"). None without a pour."""
     if plan is None:
         return None
+    if pourer_ended_by is not None and pour_stopped_at is not None:
+        return pourer_ended_by
     if fill_time is not None:
         return fill_reason
     if pool_exhausted_at is not None:
@@ -81,17 +84,23 @@ def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: 
                  emitted: int = 0, behind_inlet: int = 0, pour_stopped_at: float | None = None,
                  pool_exhausted_at: float | None = None, nominal_gate_area: float | None = None,
                  plunger_travel: float = 0.0, shot_history: list | None = None,
-                 heat_only_reason: str | None = None, cup: bool = False) -> dict:
+                 heat_only_reason: str | None = None, cup: bool = False,
+                 by_volume: float | None = None, pourer: dict | None = None) -> dict:
     """Pour and fill numbers for run.json. plan: the inlet plan (None without a pour);
     nominal_gate_area, plunger_travel, shot_history: for a die-casting shot; cup: the opening
     is wider than the inlet's stream (the cup-full rule applies); behind_inlet: emitted
-    particles still in the buffer, behind the inlet plane (poured, not yet entered)."""
-    out = {"fill_fraction": fill_fraction, "fill_time_s": fill_time,
+    particles still in the buffer, behind the inlet plane (poured, not yet entered);
+    by_volume: the melt's volume at its density in the cavity over the cavity's; pourer: the
+    regulated pour's record (solver/pour.py: ended_by, throttle, rate history)."""
+    pourer = pourer or {}
+    out = {"fill_fraction": fill_fraction, "fill_fraction_by_mass": fill_fraction,
+           "fill_fraction_by_volume": by_volume, "fill_time_s": fill_time,
            "filled": fill_time is not None, "filled_by": fill_reason,
            "ended_by": pour_ended_by(fill_time=fill_time, fill_reason=fill_reason, plan=plan,
                                      pour_stopped_at=pour_stopped_at,
                                      pool_exhausted_at=pool_exhausted_at,
-                                     heat_only_reason=heat_only_reason),
+                                     heat_only_reason=heat_only_reason,
+                                     pourer_ended_by=pourer.get("ended_by")),
            "cavity_volume_m3": float(cavity.sum()) * dx ** dim,
            "history": history}
     if plan is not None:
@@ -106,6 +115,8 @@ def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: 
             "mass_flow_rate_kg_s": plan.mass_flow_rate,
             "pour_stopped_s": pour_stopped_at,
             "pool_exhausted_s": pool_exhausted_at})
+        if pourer:
+            out["pourer"] = pourer
         if plan.shot is not None:
             shot = plan.shot
             out["shot"] = {

@@ -64,6 +64,14 @@ class SPHSettings(_Strict):
     density_diffusion: float = Field(
         0.1, ge=0.0, le=1.0,
         description="delta-SPH coefficient delta for the continuity density; 0 = off")
+    density_reinit_every: int = Field(
+        20, ge=0, le=10000,
+        description="every N flow steps the continuity density of each liquid particle moves "
+                    "2 % of the way to the density its neighbours' arrangement gives (eq. 18 "
+                    "over the lattice's own kernel sum, walls at their current density; floored "
+                    "at rho0 at a free surface): poured and splashed melt then compacts to its "
+                    "rest density instead of keeping the gap it entered with; 0 = off "
+                    "(docs/model.md)")
     cfl: float = Field(0.25, gt=0.0, le=0.5, description="Courant number of the time step")
     sort_every: int = Field(
         8, ge=1, le=1000, description="reorder particle data by cell every N steps")

@@ -439,12 +439,13 @@ class RunRecorder:
                 # a pour that ended short of the fill threshold is not plainly completed, also
                 # when it ended as "cup full" (a sprue that could not take the pour backs the
                 # melt up into the cup with the casting far from full)
-                pct = f"{100 * fill['fill_fraction']:.3g} %"
-                m["status"] = ("completed (all melt solid; fill incomplete: " + pct + ")"
+                pct = f"{100 * fill['fill_fraction']:.1f} %"
+                m["status"] = ("completed (all melt solid; filled " + pct + " of the cavity)"
                                if m["status"] == "completed (all melt solid)"
-                               else f"completed (fill incomplete: {pct})")
-                warning = (f"the pour ended ({fill['ended_by']}) with the cavity {pct} full "
-                           f"(process.fill_threshold {case.process.fill_threshold:.3g})")
+                               else f"completed (filled {pct} of the cavity)")
+                warning = (f"the pour ended ({fill['ended_by']}) with {pct} of the cavity "
+                           f"filled (process.fill_threshold "
+                           f"{100 * case.process.fill_threshold:.3g} %)")
                 m["warnings"].append(warning)
                 print(f"taichi-cast: warning: {warning}", file=sys.stderr)
             if sim.steps:

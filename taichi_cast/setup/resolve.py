@@ -15,7 +15,7 @@ from ..case.models import INTERFACE_TABLES
 from ..errors import CaseError, ResourceError
 from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc,
                               material_law)
-from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy
+from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy, w_numpy
 from . import lattice
 from .inflow import plan_inlet
 
@@ -112,12 +112,25 @@ class Resolved:
     particle_volume: float = 0.0       # dx^d, a mould particle's volume
     sps_coefficient: float = 0.0       # (C_s dx)^2 of the Smagorinsky eddy viscosity (0: off)
     nu_max: float = 0.0                # largest kinematic viscosity without the eddy part
+    reinit_every: int = 0              # flow steps between density re-initialisations (0 off)
+    lattice_sum: float = 1.0           # dx^d sum_k W(|k| dx, h0): eq. (18) on the lattice / rho0
 
 
 def _box_corners(lower, upper) -> np.ndarray:
     """The 2^d corners of an axis-aligned box, one per row."""
     grids = np.meshgrid(*[[a, b] for a, b in zip(lower, upper)], indexing="ij")
     return np.stack([g.ravel() for g in grids], axis=1)
+
+
+def lattice_kernel_sum(dim: int, ratio: float) -> float:
+    """sum_k W(|k| dx, h) dx^d over the particle lattice, h = ratio dx: what eq. (18) gives, over
+    rho0, for a particle inside a lattice at rest (0.9999 in 2D, 0.9973 in 3D at h = 1.3 dx);
+    the re-initialised density divides by it, so that the lattice is exactly at rest."""
+    reach = int(math.ceil(SUPPORT_FACTOR * ratio))
+    k = np.arange(-reach, reach + 1, dtype=np.float64)
+    grids = np.meshgrid(*([k] * dim), indexing="ij")
+    r = np.sqrt(sum(g ** 2 for g in grids)).ravel()
+    return float(w_numpy(r, ratio, dim).sum())
 
 
 def resolve(case: Case) -> Resolved:
@@ -175,7 +188,10 @@ def resolve(case: Case) -> Resolved:
                    repulsion_r0=0.9 * dx, delta=delta, delta_hc=delta * h0 * c,
                    touch_r2=float((TOUCH_RADIUS * dx) ** 2), particle_volume=float(dx ** dim),
                    sps_coefficient=(float((case.sph.smagorinsky_constant * dx) ** 2)
-                                    if case.sph.turbulence == "sps" else 0.0))
+                                    if case.sph.turbulence == "sps" else 0.0),
+                   reinit_every=(int(case.sph.density_reinit_every)
+                                 if case.sph.density == "continuity" else 0),
+                   lattice_sum=lattice_kernel_sum(dim, h0 / dx))
     resolve_materials(case, res)
     return res
 
@@ -448,6 +464,7 @@ class Switches:
     law_nodes: bool                # H(T) on node tables (temperature-dependent properties)
     surface_loss: bool             # melt free surfaces lose heat to the ambient
     sps: bool                      # the Smagorinsky eddy viscosity (sph.turbulence = 'sps')
+    reinit: bool                   # the continuity density re-initialised from the arrangement
     exterior_mode: int             # the mould's outer surface: 0 adiabatic, 1 fixed, 2 convection
     has_inlet: bool
     rim_spill: bool                # an STL opening: melt over the rim beside it has spilled
@@ -466,6 +483,6 @@ class Switches:
             uniform_mu=res.uniform_mu, thermal_active=res.thermal_active,
             mould_thermal=res.mould_thermal, solidifying=res.solidifying,
             law_nodes=res.law_nodes, surface_loss=res.surface_loss,
-            sps=res.sps_coefficient > 0.0,
+            sps=res.sps_coefficient > 0.0, reinit=res.reinit_every > 0,
             exterior_mode=exterior, has_inlet=layout.inlet is not None,
             rim_spill=layout.spill.rim_spill, top_open=layout.spill.top_open)

@@ -49,9 +49,27 @@ class Fill:
         self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f64)
         self.state = FillState()
 
-    def update(self, n: int, t: float, poured: bool) -> float:
+    def basin_share(self) -> float:
+        """The share of the opening's cells with melt standing in them (of the stream's cells
+        the melt has backed up into, where the stream covers the whole opening): the pourer's
+        signal (pour.py), as of the last update."""
+        if self.opening_cells > 0:
+            return int(self.f.fill.opening_count[None]) / self.opening_cells
+        if self.stream_cells > 0 and not self.shot:
+            return int(self.f.fill.stream_count[None]) / self.stream_cells
+        return 0.0
+
+    def mark_full(self, t: float, reason: str):
+        """The pourer ended the pour with the basin standing full: the cavity counts as full
+        (what is still empty is trapped)."""
+        if self.state.time is None:
+            self.state.time = t
+            self.state.reason = reason
+
+    def update(self, n: int, t: float, poured: bool, regulated: bool = False) -> float:
         """Fill fraction now (melt particles in cavity cells / cavity cells) and arrival times;
-        poured: some melt has come through the inlet (a cup cannot be full before)."""
+        poured: some melt has come through the inlet (a cup cannot be full before); regulated:
+        a pourer keeps the basin full (pour.py), so a brimming basin only throttles it."""
         self.track(n, t)
         st = self.state
         st.fraction = int(self.f.fill.count[None]) / self.cells
@@ -60,7 +78,7 @@ class Fill:
         backed_up = (not self.shot and self.opening_cells == 0 and self.stream_cells > 0 and
                      int(self.f.fill.stream_count[None]) >= OPENING_FULL * self.stream_cells)
         if st.time is None and (st.fraction >= self.threshold or
-                                ((cup_full or backed_up) and poured)):
+                                ((cup_full or backed_up) and poured and not regulated)):
             st.time = t
             st.reason = ("fill threshold" if st.fraction >= self.threshold else
                          "cup full" if cup_full else "backed up to the inlet")

@@ -38,6 +38,21 @@ the rates of one fused neighbour pass, and the time integration.
   optional density diffusion term (delta-SPH, Molteni & Colagrossi 2009, Comput. Phys. Commun.
   180:861) between liquid particles of one material, with the hydrostatic difference removed
   (Fourtakas et al. 2019, Comput. Fluids 190:346); sph.density_diffusion = delta.
+- Density tied to the arrangement: the continuity density (16) is the time derivative of the
+  neighbour sum (18), so it keeps for ever whatever gap a particle starts with; melt that enters
+  as a stream (its neighbour sum short of rho0, its density rho0) stays that much too thin when
+  it lands (issue 27: 17 % in a poured part). Every sph.density_reinit_every flow steps each
+  liquid particle's density moves REINIT_RELAXATION of the way to the arrangement's,
+  rho_sum = [sum_j m_j (rho0_i / rho0_j) W_ij + sum_walls rho_w V W_iw] / S, S the lattice's own
+  kernel sum (setup/resolve.py): the walls count at the density their extrapolated pressure
+  gives them (not their mass at rest, which biased a hydrostatic tank's pressure low). Where the
+  support is full this is the plain sum, so loose melt inside the casting feels the tension that
+  closes it up; where it is not (a free surface: the colour gradient |grad c| h above
+  FULL_SUPPORT_GRADIENT) the sum is truncated and floored at rho0, so a surface carries no
+  tension. Colagrossi & Landrini (2003, J. Comput. Phys. 191:448) re-initialise every 20-30
+  steps with a Shepard filter, which smooths the density but keeps the gap; the plain sum
+  closes it. The shift enters rho^(n-1) alike, so the Verlet scheme's two levels stay apart by
+  the same amount.
 - The flow feels solidification: the melt viscosity rises with f_s as a suspension's, the
   Krieger & Dougherty (1959, Trans. Soc. Rheol. 3:137) law mu = mu_l (1 - f_s / 0.64)^(-2.5 x 0.64),
   capped at f_s = critical_solid_fraction.
@@ -45,12 +60,27 @@ the rates of one fused neighbour pass, and the time integration.
 
 import taichi as ti
 
-from ..kinds import FLUID, INLET, WALL
+from ..kinds import FLUID, FROZEN, INLET, WALL
 from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
 from .thermal import not_finite64
 
-VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
+VERLET_EULER_EVERY = 40
+# the density's re-initialisation (module docstring): each one closes this share of the gap
+# between the continuity density and the arrangement's (2 % every 20 steps: an e-folding of some
+# 1,000 steps). Replacing it whole (1.0) or a tenth at a time left a settled tank's pressure
+# 13-30 % and 5 % off rho g h, against 3 % with none: a neighbour sum carries the particle-scale
+# disorder of the packing, and c^2 turns 0.1 % of it into a fifth of the hydrostatic pressure;
+# at 2 % the tank stays within 3.8 % and a 2D pour still compacts to 1.0003 rho0 in 1 s.
+REINIT_RELAXATION = 0.02
+# |grad c| h (c = the colour function of melt and walls) above which a particle's support is not
+# full: 0.59 on a flat surface's top row, 0.058-0.071 on the row below (3D, 2D lattices), 0 from
+# the third; a poured, disordered interior stays below 0.03 (95th percentile)
+FULL_SUPPORT_GRADIENT = 0.05
+# and a sum short of this share of rho0 is not a full support either, whatever its gradient: a
+# lone particle (0.27 in 2D, 0.15 in 3D) or a droplet of a few has no gradient but no neighbours;
+# loose melt inside a casting (0.8-0.9) and a free surface's top row (0.76) lie above
+FULL_SUPPORT_SUM = 0.6  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 F32_EXPONENT = 0x7F800000   # the exponent bits of an IEEE 754 single
 
 
@@ -89,6 +119,7 @@ class Flow:
         self.nu_max = float(res.nu_max)
         self.wall_material = len(res.materials.names) - 1    # the walls' row of the table
         self.particle_volume = float(res.particle_volume)
+        self.lattice_sum = float(res.lattice_sum)
         vec = fields.vec
         # what the force pass carries per particle i through its neighbour loop: the sums
         # (conservative and dissipative parts apart, see the time integration) and i's own values
@@ -98,6 +129,9 @@ class Flow:
                        material=ti.i32)
         if switches.sps:
             members["grad_v"] = ti.types.matrix(self.dim, self.dim, ti.f32)
+        if switches.reinit:
+            members["rho_sum"] = ti.f32
+            members["colour"] = vec
         self.pair_acc_t = ti.types.struct(**members)
 
     # ------------------------------------------------------------ per-particle terms
@@ -133,6 +167,39 @@ class Flow:
         """Variable smoothing length, eq. (20): h = h0 (rho0 / rho)^(1/d) (the caller caps it
         at VARIABLE_H_CAP h0, the support the grid is sized for)."""
         return self.h0 * ti.pow(1.0 / ratio, 1.0 / self.dim)
+
+    @ti.func
+    def wall_density_as(self, rho0_i, material_i, p_j):
+        """A wall's density as melt i sees it: from its pressure by that melt's eq. (21)."""
+        return rho0_i * ti.pow(1.0 + p_j / self.f.mat.B[material_i], 1.0 / GAMMA)
+
+    @ti.func
+    def arrangement_mass(self, kind_j, mj, rho_j, rho0_i, material_j):
+        """What neighbour j weighs in particle i's neighbour sum (eq. 18, module docstring): a
+        wall its lattice volume at its current density (rho_j as melt i sees it), any melt its
+        mass scaled to melt i's rest density (two melts side by side are each at rest)."""
+        weight = mj * (rho0_i / self.f.mat.rho0[material_j])
+        if kind_j == WALL:
+            weight = rho_j * self.particle_volume
+        return weight
+
+    @ti.func
+    def arrangement_density(self, mass_sum, colour, rho0, h):
+        """The density particle i's neighbours give it (module docstring): the neighbour sum
+        over the lattice's own (eq. 18 / S) where its support is full, floored at rho0 where it
+        is not (a free surface: |grad c| h above FULL_SUPPORT_GRADIENT, which a lattice's
+        second row from the surface already is below)."""
+        rho = mass_sum / self.lattice_sum
+        if not self.full_support(rho, colour, rho0, h):
+            rho = ti.max(rho, rho0)
+        return rho
+
+    @ti.func
+    def full_support(self, rho_sum, colour, rho0, h):
+        """No free surface within the support: the colour gradient small and the sum not far
+        short (FULL_SUPPORT_GRADIENT, FULL_SUPPORT_SUM)."""
+        return colour.norm() * h <= FULL_SUPPORT_GRADIENT * rho0 and \
+            rho_sum >= FULL_SUPPORT_SUM * rho0
 
     # ------------------------------------------------------------ pair terms
     @ti.func
@@ -301,9 +368,15 @@ class Flow:
                 # a melt other than the one the walls were given: the wall as this melt
                 # (module docstring), its density from its pressure by this melt's eq. (21)
                 p_j = self.f.work.p[j]
-                rho_j = acc.rho0 * ti.pow(1.0 + p_j / self.f.mat.B[acc.material], 1.0 / GAMMA)
+                rho_j = self.wall_density_as(acc.rho0, acc.material, p_j)
                 mj = rho_j * self.particle_volume
                 p_rho2_j = p_j / (rho_j * rho_j)
+            if ti.static(self.sw.reinit):
+                if acc.kind == FLUID:
+                    mass_j = self.arrangement_mass(kind_j, mj, rho_j, acc.rho0,
+                                                   self.f.props.material[j])
+                    acc.rho_sum += mass_j * w_cubic(r, h, self.dim)      # eq. (18)
+                    acc.colour += mass_j * grad                          # rho0 grad c
             acc.drho += self.continuity(mj, vij, grad)                   # eq. (16)
             if ti.static(self.sw.density_mode == 0 and self.delta > 0.0):
                 if acc.kind == FLUID and kind_j == FLUID and \
@@ -350,7 +423,13 @@ class Flow:
                                       rho0=rho0,
                                       wall_scale=rho0 / self.f.mat.rho0[self.wall_material],
                                       kind=kind_i, material=m)
+                if ti.static(self.sw.reinit):
+                    acc.rho_sum = self.f.props.mass[i] * w_cubic(0.0, self.f.work.h[i], self.dim)
                 self.grid.for_each_neighbour(i, self.max_support, self._rates_task, acc)
+                if ti.static(self.sw.reinit):
+                    if kind_i == FLUID:
+                        self.f.work.rho_sum[i] = self.arrangement_density(
+                            acc.rho_sum, acc.colour, rho0, self.f.work.h[i])
                 drho, drho_diss = acc.drho, acc.drho_diss
                 if kind_i == FLUID:
                     a = acc.a + self.gravity                            # F_i of eq. (17)
@@ -396,9 +475,10 @@ class Flow:
         return bad
 
     @ti.kernel
-    def integrate(self, n: ti.i32, t_target: ti.f64, euler: ti.i32) -> ti.f64:
+    def integrate(self, n: ti.i32, t_target: ti.f64, euler: ti.i32, reinit: ti.i32) -> ti.f64:
         """Verlet kick-drift (module docstring) with the dissipative rates lagged; the inlet
-        buffer moves at its speed; melt that left (exits.py) is retired. Returns the new time
+        buffer moves at its speed; melt that left (exits.py) is retired; reinit: the liquid's
+        density re-initialised from its arrangement (module docstring). Returns the new time
         (read with the launch, not by another)."""
         dt = self.time_step(t_target)
         self.f.clock.dt[None] = dt
@@ -421,14 +501,20 @@ class Flow:
                 rho_base = self.f.state.rho_prev[i] if not euler else rho
                 drho = self.f.work.drho[i] + drho_diss_base
                 rho_new = rho
+                rho_level_n = rho
                 if kind == FLUID:
                     if ti.static(self.sw.density_mode == 0):
                         rho_new = rho_base + base_dt * drho                          # eq. (16)
+                        if ti.static(self.sw.reinit):
+                            if reinit:
+                                shift = REINIT_RELAXATION * (self.f.work.rho_sum[i] - rho)
+                                rho_new += shift
+                                rho_level_n = rho + shift
                 elif ti.static(not self.sw.extrapolated_walls):
                     # walls and frozen melt as dynamic boundary particles
                     rho_new = ti.max(rho_base + base_dt * drho,
                                      self.f.mat.rho0[self.f.props.material[i]])
-                self.f.state.rho_prev[i] = rho
+                self.f.state.rho_prev[i] = rho_level_n
                 self.f.state.rho[i] = rho_new
                 self.f.state.drho_diss_prev[i] = drho_diss
                 if ti.static(self.sw.has_inlet):
@@ -468,6 +554,47 @@ class Flow:
                 self.f.state.v[i] = ti.Vector.zero(ti.f32, self.dim)
                 self.f.state.v_prev[i] = ti.Vector.zero(ti.f32, self.dim)
         return ke
+
+    @ti.func
+    def _arrangement_task(self, i, j, xij, r2, acc: ti.template()):
+        """acc[0] the neighbour sum, acc[1:] rho0 grad c (module docstring), of melt particle i."""
+        h = self.f.pair_h(i, j)
+        kind_j = self.f.props.kind[j]
+        if r2 < 4.0 * h * h and r2 > 1e-12 * h * h and (kind_j == WALL or kind_j == FLUID
+                                                        or kind_j == FROZEN):
+            r = ti.sqrt(r2)
+            m = self.f.props.material[i]
+            rho0 = self.f.mat.rho0[m]
+            rho_j = self.f.state.rho[j]
+            if kind_j == WALL and rho0 != self.f.mat.rho0[self.wall_material]:
+                rho_j = self.wall_density_as(rho0, m, self.f.work.p[j])
+            mass_j = self.arrangement_mass(kind_j, self.f.props.mass[j], rho_j, rho0,
+                                           self.f.props.material[j])
+            acc[0] += mass_j * w_cubic(r, h, self.dim)
+            grad = xij * (dwdr_cubic(r, h, self.dim) / r)
+            for d in ti.static(range(self.dim)):
+                acc[1 + d] += mass_j * grad[d]
+
+    @ti.kernel
+    def arrangement(self, n: ti.i32, ratio: ti.types.ndarray(), full: ti.types.ndarray()):
+        """Per melt particle (memory order; others 0): its neighbour sum over the lattice's and
+        rho0 (1 for melt as dense as a lattice at rest: issue 27's compaction) and whether its
+        support is full (no free surface within it)."""
+        for i in range(n):
+            kind = self.f.props.kind[i]
+            ratio[i] = 0.0
+            full[i] = 0
+            if kind == FLUID or kind == FROZEN:
+                h = self.f.work.h[i]
+                acc = ti.Vector.zero(ti.f32, self.dim + 1)
+                acc[0] = self.f.props.mass[i] * w_cubic(0.0, h, self.dim)
+                self.grid.for_each_neighbour(i, self.max_support, self._arrangement_task, acc)
+                rho0 = self.f.mat.rho0[self.f.props.material[i]]
+                colour = ti.Vector([acc[1 + d] for d in ti.static(range(self.dim))])
+                rho_sum = acc[0] / self.lattice_sum
+                ratio[i] = rho_sum / rho0
+                if self.full_support(rho_sum, colour, rho0, h):
+                    full[i] = 1
 
     @ti.func
     def _count_task(self, i, j, xij, r2, acc: ti.template()):

@@ -19,6 +19,24 @@ from ..kinds import FLUID, INLET
 
 WAITING, POURING, DRAINING, CLOSED = "waiting", "pouring", "draining", "closed"
 
+# The pourer of a gravity pour that runs until the casting is full (inlet.stop = 'filled'): like
+# a foundryman pouring a choked system, it keeps the basin (or the part's own cup) at its level
+# rather than stopping the first time it brims. Its signal is the share of the opening's cells
+# with melt standing in them (fill.py; for a stream that covers the whole opening, the share
+# of the stream's cells the melt has backed up into): full rate below BASIN_LOW, none above
+# BASIN_HIGH (fill.OPENING_FULL, the old cup-full rule), in between in proportion; the rate
+# follows that target with a lag of a few checks (THROTTLE_LAG per check, every 25 steps), so
+# that one surge does not shut the pour. The pour ends when the cavity's capacity at rho0 has
+# been poured, or when the basin has stood full with the pour throttled off for BASIN_DWELL s
+# (its level not falling: the part takes no more).
+BASIN_LOW = 0.3
+BASIN_HIGH = 0.6
+THROTTLE_LAG = 0.25
+THROTTLE_OFF = 0.05
+BASIN_DWELL = 0.3
+ENDED_CAPACITY = "cavity capacity poured"
+ENDED_BASIN = "basin full"
+
 
 @dataclass
 class PourState:
@@ -31,6 +49,11 @@ class PourState:
     pool_exhausted_at: float | None = None
     stopped_at: float | None = None
     shot_history: list = field(default_factory=list)
+    throttle: float = 1.0             # the pourer's share of the planned rate (gravity pours)
+    full_since: float | None = None   # the basin full with the pour throttled off, since
+    ended_by: str | None = None       # the pourer's reason to stop (capacity, basin full)
+    rate_history: list = field(default_factory=list)   # [t, planned, actual kg/s] per frame
+    emitted_at_last_record: tuple = (0.0, 0)
 
     @property
     def done(self) -> bool:
@@ -97,12 +120,17 @@ class PourDriver:
     """Inlet bookkeeping after each flow step (host side): start, new buffer layers, the stop
     (inflow.py's rule: time, mass or filled) and the next step's speed."""
 
-    def __init__(self, plan, inflow: Inflow, fields, res, case):
+    def __init__(self, plan, inflow: Inflow, fields, res, case, capacity_particles: int = 0):
+        """capacity_particles: the cavity's lattice cells, the particles it holds at rho0."""
         self.plan = plan
         self.inflow = inflow
         self.f = fields
         self.dx = res.dx
         self.state = PourState()
+        # a gravity pour to the full casting is regulated; a shot's plunger and a pour by time
+        # or mass follow their plan
+        self.regulated = plan.shot is None and plan.stop == "filled"
+        self.capacity_mass = capacity_particles * plan.particle_mass
         self.H_in = float(enthalpy(res.materials.laws[inflow.inlet_material_index],
                                    case.inlet.temperature))
 
@@ -142,6 +170,12 @@ class PourDriver:
                 n_active = n_new
             return n_active
         st.last_layer_depth += moved
+        if self.regulated and st.ended_by is not None:
+            # the pourer stops (regulate): what is behind the plane flows in at the plan's rate
+            st.phase = DRAINING
+            st.stopped_at = t
+            self._set_speed(self._profile_speed(t))
+            return n_active
         while st.last_layer_depth >= -(plan.layers - 1.5) * dx:
             n_new = n_active if self._stop_due(t, filled) else \
                 self._emit_layer(st.last_layer_depth - dx, n_active, t)
@@ -159,6 +193,39 @@ class PourDriver:
             self.state.phase = DRAINING if self.state.inlet_open else CLOSED
             self.state.stopped_at = t
 
+    def regulate(self, t: float, basin_share: float):
+        """The pourer (module constants): the rate from the basin's level, the end of the pour
+        once the cavity's capacity is poured or the basin stands full."""
+        st = self.state
+        if not self.regulated or st.phase != POURING:
+            return
+        span = BASIN_HIGH - BASIN_LOW
+        target = min(max((BASIN_HIGH - basin_share) / span, 0.0), 1.0)
+        st.throttle += THROTTLE_LAG * (target - st.throttle)
+        if st.throttle < 1e-3 and target == 0.0:
+            st.throttle = 0.0
+        if st.emitted * self.plan.particle_mass >= self.capacity_mass > 0:
+            st.ended_by = ENDED_CAPACITY
+        elif basin_share >= BASIN_HIGH and st.throttle <= THROTTLE_OFF:
+            if st.full_since is None:
+                st.full_since = t
+            elif t - st.full_since >= BASIN_DWELL:
+                st.ended_by = ENDED_BASIN
+        else:
+            st.full_since = None
+        self._set_speed(self._profile_speed(t))
+
+    def record_rate(self, t: float):
+        """[t, planned, actual kg/s] per frame: the actual is the mass emitted since the last
+        frame over the time since."""
+        st = self.state
+        t0, e0 = st.emitted_at_last_record
+        actual = ((st.emitted - e0) * self.plan.particle_mass / (t - t0)) if t > t0 else 0.0
+        planned = self.plan.mass_flow_rate if st.phase in (WAITING, POURING) and \
+            t + 1e-12 >= self.plan.start else 0.0
+        st.rate_history.append([t, planned, actual])
+        st.emitted_at_last_record = (t, st.emitted)
+
     def record_shot(self, t: float):
         """[t, plunger speed, gate speed, plunger travel] per frame of a die-casting shot."""
         if self.plan.shot is not None:
@@ -167,7 +234,10 @@ class PourDriver:
             st.shot_history.append([t, st.speed_now / ratio, st.speed_now, st.plunger_travel])
 
     def _profile_speed(self, t: float) -> float:
-        return self.plan.gate_speed(t - self.plan.start, self.state.plunger_travel)
+        speed = self.plan.gate_speed(t - self.plan.start, self.state.plunger_travel)
+        if self.regulated and self.state.phase == POURING:
+            speed *= self.state.throttle
+        return speed
 
     def _set_speed(self, v: float):
         """The inlet speed on the device, written only when it changes."""
@@ -197,4 +267,6 @@ class PourDriver:
             return t >= plan.start + plan.stop_time - drain
         if plan.stop == "mass":
             return (st.emitted + plan.points) * plan.particle_mass > plan.stop_mass * (1 + 1e-9)
+        if self.regulated:
+            return filled or st.ended_by is not None
         return filled
