@@ -254,10 +254,12 @@ class Reports:
         more by volume than by mass."""
         na = self.n_active
         kind = self.props.kind.to_numpy()[:na]
-        melt = (kind == FLUID) | (kind == FROZEN)
+        x_all = self.state.x.to_numpy()[:na]
+        # (a run stopped for NaN keeps its non-finite particles out of the sum)
+        melt = ((kind == FLUID) | (kind == FROZEN)) & np.all(np.isfinite(x_all), axis=1)
         if not melt.any():
             return 0.0
-        x = self.state.x.to_numpy()[:na][melt]
+        x = x_all[melt]
         vol = (self.props.mass.to_numpy()[:na][melt].astype(np.float64)
                / self.state.rho.to_numpy()[:na][melt])
         cells = np.floor((x - np.asarray(self.case.domain.lower)) / self.res.dx).astype(np.int64)
