@@ -65,7 +65,7 @@ from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_
 from ..sph_kernel import dwdr_cubic, w_cubic
 from .thermal import not_finite64
 
-VERLET_EULER_EVERY = 40
+VERLET_EULER_EVERY = 40  # Crespo et al. (2015): an Euler step every 40 Verlet steps
 # the density's re-initialisation (module docstring): each one closes this share of the gap
 # between the continuity density and the arrangement's (2 % every 20 steps: an e-folding of some
 # 1,000 steps). Replacing it whole (1.0) or a tenth at a time left a settled tank's pressure
@@ -80,7 +80,7 @@ FULL_SUPPORT_GRADIENT = 0.05
 # and a sum short of this share of rho0 is not a full support either, whatever its gradient: a
 # lone particle (0.27 in 2D, 0.15 in 3D) or a droplet of a few has no gradient but no neighbours;
 # loose melt inside a casting (0.8-0.9) and a free surface's top row (0.76) lie above
-FULL_SUPPORT_SUM = 0.6  # Crespo et al. (2015): an Euler step every 40 Verlet steps
+FULL_SUPPORT_SUM = 0.6
 F32_EXPONENT = 0x7F800000   # the exponent bits of an IEEE 754 single
 
 
