@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .analysis import defect_watch, health, numerics, summaries
-from .kinds import FLUID, FROZEN, INLET, MELT_KINDS
+from .kinds import FLUID, INLET, MELT_KINDS
 from .setup.resolve import inlet_area
 
 DEFECT_MIN_CELLS = 3    # a defect region spans at least 3^d lattice cells: smaller pockets are
@@ -249,24 +249,14 @@ class Reports:
                 "rate_history": ps.rate_history}) or None)
 
     def fill_by_volume(self) -> float:
-        """The melt in the cavity's cells, at its own density (sum m / rho), over the cavity's
-        volume: with melt at rho0 the same as the fill by mass; melt poured too thin fills
-        more by volume than by mass."""
+        """The melt in the cavity's cells at its own density over the cavity's volume
+        (analysis/summaries.py)."""
         na = self.n_active
-        kind = self.props.kind.to_numpy()[:na]
-        x_all = self.state.x.to_numpy()[:na]
-        # (a run stopped for NaN keeps its non-finite particles out of the sum)
-        melt = ((kind == FLUID) | (kind == FROZEN)) & np.all(np.isfinite(x_all), axis=1)
-        if not melt.any():
-            return 0.0
-        x = x_all[melt]
-        vol = (self.props.mass.to_numpy()[:na][melt].astype(np.float64)
-               / self.state.rho.to_numpy()[:na][melt])
-        cells = np.floor((x - np.asarray(self.case.domain.lower)) / self.res.dx).astype(np.int64)
-        shape = np.asarray(self.cavity_mask.shape)
-        inside = np.all((cells >= 0) & (cells < shape), axis=1)
-        inside[inside] = self.cavity_mask[tuple(cells[inside].T)]
-        return float(vol[inside].sum() / (self.cavity_mask.sum() * self.res.dx ** self.dim))
+        return summaries.fill_by_volume(
+            self.state.x.to_numpy()[:na], self.props.kind.to_numpy()[:na],
+            self.props.mass.to_numpy()[:na], self.state.rho.to_numpy()[:na],
+            cavity=self.cavity_mask, origin=np.asarray(self.case.domain.lower, float),
+            dx=self.res.dx)
 
     def behind_inlet(self) -> int:
         """Particles emitted into the inlet's buffer that have not crossed its plane yet."""

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinds import FROZEN, MELT_KINDS, WALL
+from ..kinds import FLUID, FROZEN, MELT_KINDS, WALL
+from .feeding_report import _cells
 
 
 # ----------------------------------------------------------- mass and enthalpy
@@ -77,6 +78,19 @@ def pour_ended_by(*, fill_time: float | None, fill_reason: str | None, plan,
         return {"time": "inlet stop_time", "mass": "inlet stop_mass"}.get(
             plan.stop, f"flow stopped ({heat_only_reason})")
     return "end_time"
+
+
+def fill_by_volume(x: np.ndarray, kind: np.ndarray, mass: np.ndarray, rho: np.ndarray, *,
+                   cavity: np.ndarray, origin: np.ndarray, dx: float) -> float:
+    """The melt (liquid and frozen) in the cavity's cells, at its own density (sum m / rho),
+    over the cavity's volume: with melt at rho0 the same as the fill by mass; melt poured too
+    thin fills more by volume than by mass. Points outside the lattice or not finite (a run
+    stopped for NaN) count for nothing."""
+    _, flat = _cells(x, origin, dx, cavity.shape)
+    melt = np.isin(kind, (FLUID, FROZEN)) & (flat >= 0)
+    melt[melt] = cavity.ravel()[flat[melt]]
+    vol = mass[melt].astype(np.float64) / rho[melt]
+    return float(vol.sum() / (cavity.sum() * dx ** cavity.ndim))
 
 
 def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: str | None,
