@@ -73,7 +73,8 @@ class Reports:
         self.fill.state.history.append([self.t, self.fill_fraction])
         if self.pour is not None:
             self.pour.record_shot(self.t)
-            self.pour.record_rate(self.t)
+            if self.pour.regulated:
+                self.pour.record_rate(self.t, self.behind_inlet())
         if self.stage != "flow":
             return
         # one copy of kinds (and positions) per frame for every watch

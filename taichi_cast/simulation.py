@@ -188,7 +188,8 @@ class Simulation(Reports):
         self.check_health()
         self.update_fill()
         if self.pour is not None and self.stage == "flow":
-            self.pour.regulate(self.t, self.fill.basin_share())      # the pourer (pour.py)
+            if self.pour.regulated:                                   # the pourer (pour.py)
+                self.pour.regulate(self.t, self.fill.basin_share(), self.outflow_mass())
             if self.pour.state.ended_by == ENDED_BASIN:
                 self.fill.mark_full(self.t, ENDED_BASIN)
         self._check_stage()

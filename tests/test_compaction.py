@@ -55,9 +55,10 @@ CASES = {  # (dim, fall): spacing, pour time, settling time
 }
 
 
-# the 3D pours take 70-110 s each on 2 cores (the suite's budget is 10 minutes): slow tests
+# the 3D pours take 70-110 s each on 2 cores and the 2D fall of 0.05 m 19 s (the suite's budget
+# is 10 minutes): slow tests; the 2D fall of 0.2 m (28 s), the harder landing, stays
 PARAMS = [pytest.param(k, id=f"{k[0]}d-fall{k[1]}",
-                       marks=[pytest.mark.slow] if k[0] == 3 else []) for k in CASES]
+                       marks=[] if k == (2, 0.2) else [pytest.mark.slow]) for k in CASES]
 
 
 @pytest.fixture(scope="module", params=PARAMS)

@@ -192,6 +192,51 @@ def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_pat
     assert fill["mass_poured_kg"] > 0.8 * 0.824e-3 * 998.2
 
 
+def _choked_cavity(path):
+    """STL (mm) of a cavity: a 40 x 20 mm plate under a 4 mm sprue 20 mm tall under a 30 x 20 mm
+    basin, its top the opening (needs manifold3d, the test extra)."""
+    import trimesh
+    mesh = None
+    for extents, centre in (((40, 10, 20), (20, 0, 10)), ((4, 10, 21), (20, 0, 30)),
+                            ((30, 10, 20), (20, 0, 50))):
+        box = trimesh.creation.box(extents=extents)
+        box.apply_translation(centre)
+        mesh = box if mesh is None else mesh.union(box)
+    mesh.export(path)
+
+
+def test_the_pourer_keeps_a_choked_basin_full_until_the_casting_is(tmp_path):
+    """Water poured at 4 kg/s per metre into a basin whose 4 mm sprue takes less: the basin
+    brims at about 0.14 s. The pourer throttles the pour on the basin's level rather than
+    stopping it there (before issue 27 the pour ended 'cup full' at 0.19 s with the cavity 39 %
+    full), and the casting fills to the threshold (95.1 % at 1.07 s; 4 % of the melt poured
+    sloshes over the rim as the basin first brims, as it did before)."""
+    stl = tmp_path / "choke.stl"
+    _choked_cavity(stl)
+    case = case_from_dict({
+        "schema": 1, "name": "choke", "dim": 2, "end_time": 2.0,
+        "mould": {"stl": str(stl), "units": "mm", "role": "cavity",
+                  "section": {"normal": "y", "offset": 0.0}},
+        "sph": {"spacing": 0.002},
+        "inlet": {"shape": "disc", "centre": [0.012, 0.063], "normal": [0.0, -1.0],
+                  "radius": 0.004, "material": "water", "temperature": 20.0, "velocity": 0.5,
+                  "stop": "filled"},
+        "process": {"until": "filled", "fill_threshold": 0.95}, "output": {"fps": 50}})
+    sim = Simulation(case, mould_cache=False)
+    assert sim.fill.opening_cells > 0                 # a cup: the stream covers part of it
+    sim.run()
+    fill = sim.fill_summary()
+    assert fill["filled_by"] == fill["ended_by"] == "fill threshold"
+    assert fill["fill_fraction"] >= 0.95 and sim.fill_time > 0.5
+    rates = np.asarray(fill["pourer"]["rate_history"])
+    pouring = rates[(rates[:, 0] > 0.1) & (rates[:, 0] <= sim.fill_time)]
+    # throttled: on average well under the plan while the basin stands full, never above it
+    assert pouring[:, 2].mean() < 0.6 * pouring[:, 1].mean()
+    assert pouring[:, 2].max() <= pouring[:, 1].max() * (1 + 1e-6)
+    spilled = sim.outflow_summary()["spilled"]["mass_kg"]
+    assert spilled < 0.06 * fill["mass_poured_kg"]
+
+
 def test_a_pour_that_stops_short_is_not_plainly_completed(tmp_path, capsys):
     """A pour stopped by its own stop_time with the tank 14 % full: status 'completed (fill
     incomplete: 14 %)', fill.ended_by 'inlet stop_time' in run.json and summary.json, and a

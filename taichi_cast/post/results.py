@@ -352,7 +352,14 @@ def history_plot(run_dir, picture=None) -> str:
     run = folder.manifest()
     raw = run.get("history", {}).get("rows") or _history_from_frames(folder, run)
     rows = np.array([[np.nan if v is None else v for v in r] for r in raw], float)
-    fig, ax = plt.subplots(figsize=(8, 4.2))
+    rates = np.asarray(run.get("fill", {}).get("pourer", {}).get("rate_history") or [], float)
+    if len(rates) > 1:
+        # a regulated pour (solver/pour.py): its planned and actual rate below the history
+        fig, (ax, ax_rate) = plt.subplots(2, 1, figsize=(8, 6.0),
+                                          gridspec_kw={"height_ratios": [3, 1.4]})
+        _pour_rate_panel(ax_rate, rates)
+    else:
+        fig, ax = plt.subplots(figsize=(8, 4.2))
     t = rows[:, 0]
     scale_ms = t.max() < 2.0
     tt = t * 1000 if scale_ms else t
@@ -374,6 +381,22 @@ def history_plot(run_dir, picture=None) -> str:
             a.set_xscale("symlog", linthresh=t_fill * (1000 if scale_ms else 1))
     ax.set_title(f"{run['case']}: fill and melt temperature")
     return _save(fig, picture or folder.history_picture)
+
+
+def _pour_rate_panel(ax, rates: np.ndarray):
+    """run.json fill.pourer.rate_history ([t, planned, actual kg/s] per frame) over the pour:
+    the pourer's throttle shows as the actual rate below the planned one."""
+    poured = np.flatnonzero((rates[:, 1] > 0) | (rates[:, 2] > 0))
+    end = min(int(poured[-1]) + 2, len(rates)) if len(poured) else len(rates)
+    t = rates[:end, 0]
+    ax.step(t, rates[:end, 1], where="post", color="tab:gray", ls="--", label="planned")
+    # the actual rate is the mass emitted between two frames over their interval: it belongs
+    # to the interval that ends at its frame
+    ax.step(t, rates[:end, 2], where="pre", color="tab:orange", label="actual")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pour rate (kg/s)")
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize=8)
 
 
 def _history_from_frames(folder: RunFolder, run: dict) -> list:

@@ -23,14 +23,15 @@ WAITING, POURING, DRAINING, CLOSED = "waiting", "pouring", "draining", "closed"
 # a foundryman pouring a choked system, it keeps the basin (or the part's own cup) at its level
 # rather than stopping the first time it brims. Its signal is the share of the opening's cells
 # with melt standing in them (fill.py; for a stream that covers the whole opening, the share
-# of the stream's cells the melt has backed up into): full rate below BASIN_LOW, none above
-# BASIN_HIGH (fill.OPENING_FULL, the old cup-full rule), in between in proportion; the rate
+# of the stream's cells the melt has backed up into): the opening is the cavity's top layer, the
+# rim, so the rate falls in proportion as soon as melt stands there and is nil at BASIN_HIGH
+# (half the old cup-full rule's 60 %, at which a choked basin was already spilling); the rate
 # follows that target with a lag of a few checks (THROTTLE_LAG per check, every 25 steps), so
-# that one surge does not shut the pour. The pour ends when the cavity's capacity at rho0 has
-# been poured, or when the basin has stood full with the pour throttled off for BASIN_DWELL s
+# that one surge does not shut the pour. The pour ends when the mould holds the cavity's
+# capacity at rho0 (poured less spilled and vented), or when the basin has stood full with the pour throttled off for BASIN_DWELL s
 # (its level not falling: the part takes no more).
-BASIN_LOW = 0.3
-BASIN_HIGH = 0.6
+BASIN_LOW = 0.0
+BASIN_HIGH = 0.3
 THROTTLE_LAG = 0.25
 THROTTLE_OFF = 0.05
 BASIN_DWELL = 0.3
@@ -53,7 +54,7 @@ class PourState:
     full_since: float | None = None   # the basin full with the pour throttled off, since
     ended_by: str | None = None       # the pourer's reason to stop (capacity, basin full)
     rate_history: list = field(default_factory=list)   # [t, planned, actual kg/s] per frame
-    emitted_at_last_record: tuple = (0.0, 0)
+    entered_at_last_record: tuple = (0.0, 0)   # (t, particles past the plane) at the last frame
 
     @property
     def done(self) -> bool:
@@ -193,9 +194,10 @@ class PourDriver:
             self.state.phase = DRAINING if self.state.inlet_open else CLOSED
             self.state.stopped_at = t
 
-    def regulate(self, t: float, basin_share: float):
+    def regulate(self, t: float, basin_share: float, left_kg: float = 0.0):
         """The pourer (module constants): the rate from the basin's level, the end of the pour
-        once the cavity's capacity is poured or the basin stands full."""
+        once the mould holds the cavity's capacity (what was poured less left_kg, the melt that
+        spilled or left through outlets) or the basin stands full."""
         st = self.state
         if not self.regulated or st.phase != POURING:
             return
@@ -204,7 +206,7 @@ class PourDriver:
         st.throttle += THROTTLE_LAG * (target - st.throttle)
         if st.throttle < 1e-3 and target == 0.0:
             st.throttle = 0.0
-        if st.emitted * self.plan.particle_mass >= self.capacity_mass > 0:
+        if st.emitted * self.plan.particle_mass - left_kg >= self.capacity_mass > 0:
             st.ended_by = ENDED_CAPACITY
         elif basin_share >= BASIN_HIGH and st.throttle <= THROTTLE_OFF:
             if st.full_since is None:
@@ -215,16 +217,18 @@ class PourDriver:
             st.full_since = None
         self._set_speed(self._profile_speed(t))
 
-    def record_rate(self, t: float):
-        """[t, planned, actual kg/s] per frame: the actual is the mass emitted since the last
-        frame over the time since."""
+    def record_rate(self, t: float, behind_inlet: int):
+        """[t, planned, actual kg/s] per frame: the actual is the mass that crossed the inlet
+        plane since the last frame (emitted less what is still in the buffer behind it,
+        behind_inlet particles now) over the time since."""
         st = self.state
-        t0, e0 = st.emitted_at_last_record
-        actual = ((st.emitted - e0) * self.plan.particle_mass / (t - t0)) if t > t0 else 0.0
+        t0, e0 = st.entered_at_last_record
+        entered = st.emitted - behind_inlet
+        actual = ((entered - e0) * self.plan.particle_mass / (t - t0)) if t > t0 else 0.0
         planned = self.plan.mass_flow_rate if st.phase in (WAITING, POURING) and \
             t + 1e-12 >= self.plan.start else 0.0
         st.rate_history.append([t, planned, actual])
-        st.emitted_at_last_record = (t, st.emitted)
+        st.entered_at_last_record = (t, entered)
 
     def record_shot(self, t: float):
         """[t, plunger speed, gate speed, plunger travel] per frame of a die-casting shot."""
