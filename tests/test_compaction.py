@@ -85,3 +85,18 @@ def test_the_landed_melt_is_as_dense_as_its_particles_say(settled):
     assert c["mean"] >= 0.98 and c["p5"] >= 0.95
     assert c["density_gap"] < 0.02
     assert "warning" not in c
+
+
+def test_melt_left_thin_is_warned_about_in_run_json(tmp_path):
+    """With the re-initialisation off, the landed melt keeps the gap it entered with: run.json
+    numerics.compaction says so (below 0.97) and the run's warnings carry it."""
+    import json
+
+    from taichi_cast import run_case
+    case = stream_pour(2, 0.1, 0.004, 0.3, 0.3, density_reinit_every=0)
+    run_case(case, tmp_path / "o", quiet=True, render=False)
+    m = json.loads((tmp_path / "o" / "run.json").read_text())
+    c = m["numerics"]["compaction"]
+    assert c["mean"] < 0.97 and c["particles"] > 20
+    assert any(w.startswith("numerics: the melt is") and "density_reinit_every" in w
+               for w in m["warnings"])

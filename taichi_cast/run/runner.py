@@ -422,6 +422,10 @@ class RunRecorder:
             "fill": sim.fill_summary(), "outflow": sim.outflow_summary(),
             "history": {"columns": list(HISTORY_COLUMNS), "rows": self.history},
         })
+        compaction = m["numerics"].get("compaction") or {}
+        if "warning" in compaction:
+            m["warnings"].append(f"numerics: {compaction['warning']}")
+            print(f"taichi-cast: warning: {compaction['warning']}", file=sys.stderr)
         from .. import runtime
         if runtime.profiling():
             # --profile: Taichi's kernel profiler, summed per kernel (docs/benchmarks.md)
