@@ -10,12 +10,43 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import time
+from pathlib import Path
 
 from .errors import TaichiCastError
 
 ARCHES = ("cpu", "cuda", "vulkan")
 
 _state = {"arch": None, "generation": 0, "profile": False, "profiling": False}
+
+# Taichi takes `ticache.lock` (and `metadata.lock` per backend) for the few milliseconds it reads
+# or writes its offline cache's index; a process killed in that window leaves the file behind, and
+# every later process then warns three times and compiles everything again without a cache. A lock
+# older than this is no live process's.
+STALE_LOCK_AGE_S = 120.0
+
+
+def offline_cache_folder() -> Path:
+    """Where Taichi keeps its compiled kernels: TI_OFFLINE_CACHE_FILE_PATH, else its default."""
+    env = os.environ.get("TI_OFFLINE_CACHE_FILE_PATH")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "taichi" / "ticache"
+
+
+def clear_stale_cache_locks(folder: Path | None = None, now: float | None = None) -> list[Path]:
+    """Remove lock files that a killed process left in Taichi's offline cache; returns them."""
+    folder = offline_cache_folder() if folder is None else folder
+    now = time.time() if now is None else now
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for lock in [*folder.glob("*.lock"), *folder.glob("*/*.lock")]:
+        try:
+            if now - lock.stat().st_mtime > STALE_LOCK_AGE_S:
+                lock.unlink()
+                removed.append(lock)
+        except OSError:      # taken away by another process meanwhile, or not ours to remove
+            continue
+    return removed
 
 
 def request_profile(on: bool = True):
@@ -40,6 +71,9 @@ def init(arch: str = "cpu", debug: bool = False) -> int:
     threads = os.environ.get("TAICHI_CAST_THREADS")
     if threads and arch == "cpu":
         kwargs["cpu_max_num_threads"] = int(threads)
+    for lock in clear_stale_cache_locks():
+        print(f"taichi_cast: removed a stale lock from Taichi's kernel cache ({lock}), left by a "
+              "process that was killed while writing it", file=sys.stderr)
     # Taichi prints 'Starting on arch=...' to stdout; keep stdout for results (--json)
     with contextlib.redirect_stdout(sys.stderr):
         ti.init(**kwargs)

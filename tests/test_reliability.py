@@ -31,10 +31,10 @@ def _cli(*args, **kw):
                           text=True, timeout=300, **kw)
 
 
-def _start(out: Path, *extra):
+def _start(out: Path, env, *extra):
     return subprocess.Popen([sys.executable, "-m", "taichi_cast.cli", "run", str(POUR), "--out",
                              str(out), "--quiet", *QUICK, *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
 def _wait_for(path: Path, proc, timeout=120):
@@ -59,9 +59,10 @@ def _same_frames(a: Path, b: Path):
                 assert np.array_equal(A[k], B[k], equal_nan=True), (x.name, k)
 
 
-def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
+def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path, killed_run_env):
     whole = tmp_path / "whole"
-    r = _cli("run", str(POUR), "--out", str(whole), "--quiet", "--no-render", *QUICK)
+    r = _cli("run", str(POUR), "--out", str(whole), "--quiet", "--no-render", *QUICK,
+             env=killed_run_env)
     assert r.returncode == 0, r.stderr
     m = json.loads((whole / "run.json").read_text())
     assert m["frames"] == 7 and m["fill"]["particles_emitted"] > 0
@@ -75,7 +76,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
     assert "seed" in m and m["random_numbers"] == "none drawn"
 
     cut = tmp_path / "cut"
-    proc = _start(cut, "--no-render")
+    proc = _start(cut, killed_run_env, "--no-render")
     _wait_for(cut / "frames" / "frame_00004.npz", proc)
     proc.kill()                                       # SIGKILL: no chance to tidy up
     proc.communicate()
@@ -95,7 +96,8 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
         run_case(load_case(POUR, ["end_time=0.06"]), cut, quiet=True, render=False)
     with pytest.raises(TaichiCastError, match="case differs"):
         run_case(load_case(POUR, ["end_time=0.07"]), cut, quiet=True, render=False, resume=True)
-    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK)
+    r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK,
+             env=killed_run_env)
     assert r.returncode == 0, r.stderr
     m = json.loads((cut / "run.json").read_text())
     assert m["status"].startswith("completed (filled ") and m["resumed"]["frame"] >= 2
@@ -106,9 +108,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path):
     _same_frames(whole, cut)
 
 
-def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
+def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path, killed_run_env):
     out = tmp_path / "int"
-    proc = _start(out)
+    proc = _start(out, killed_run_env)
     _wait_for(out / "frames" / "frame_00003.npz", proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -124,7 +126,7 @@ def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path):
     # the resume line works as printed
     line = err[err.index("Resume with: ") + len("Resume with: "):].strip().split()
     assert line[:2] == ["taichi-cast", "run"]
-    r = _cli(*line[1:], "--quiet")
+    r = _cli(*line[1:], "--quiet", env=killed_run_env)
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "run.json").read_text())
     assert m["status"].startswith("completed (filled ") and m["frames"] == 7
@@ -496,3 +498,47 @@ def test_nan_in_the_particles_is_diagnosed_as_nan_through_run_case(tmp_path, mon
         assert not (np.isfinite(d["v"][order_id]).all() and np.isfinite(d["rho"][order_id]))
         assert d["suspect"][poisoned["id"]]
     assert json.loads((out / "run.json").read_text())["status"] == "unstable"
+
+
+CHILD_KERNEL = """
+from taichi_cast import runtime
+runtime.init("cpu")
+import taichi as ti
+x = ti.field(ti.f32, 4)
+@ti.kernel
+def fill():
+    for i in x:
+        x[i] = i
+fill()
+print(x.to_numpy().sum())
+"""
+
+
+def test_a_lock_left_in_the_kernel_cache_by_a_killed_run_does_not_break_later_runs(tmp_path):
+    """A process killed while Taichi writes its cache index leaves `ticache.lock` behind; Taichi
+    itself then warns and compiles without a cache in every later process. The next run removes
+    a lock older than any live process holds one, and uses the cache."""
+    import os
+
+    from taichi_cast import runtime
+    cache = tmp_path / "ticache"
+    cache.mkdir()
+    env = {**os.environ, "TI_OFFLINE_CACHE_FILE_PATH": str(cache)}
+    lock = cache / "ticache.lock"
+    lock.touch()
+    old = time.time() - 10 * runtime.STALE_LOCK_AGE_S
+    os.utime(lock, (old, old))
+    script = tmp_path / "kernel.py"       # Taichi reads a kernel's source from its file
+    script.write_text(CHILD_KERNEL)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.split()[-1] == "6.0", r.stderr
+    assert "removed a stale lock" in r.stderr and "Lock" not in r.stderr, r.stderr
+    assert not lock.exists() and list(cache.glob("*.tic"))      # the cache was written
+    # a lock younger than that may be a live process's: it is left alone
+    young = cache / "llvm" / "metadata.lock"
+    young.parent.mkdir()
+    young.touch()
+    assert runtime.clear_stale_cache_locks(cache) == [] and young.exists()
+    assert runtime.clear_stale_cache_locks(
+        cache, now=time.time() + 2 * runtime.STALE_LOCK_AGE_S) == [young]

@@ -185,7 +185,7 @@ def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
 # slow (40 s in CI: two sweeps of two cold run processes each): the suite had reached 9 min 56 s
 # of its 10; a single run's Ctrl-C and resume stay in the suite (test_reliability.py)
 @pytest.mark.slow
-def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path):
+def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path, killed_run_env):
     """Ctrl-C reaches the sweep and its run processes (one process group, as in a terminal):
     the running variants stop at a frame with a checkpoint, the table is written, exit 130; the
     same command then resumes them from their checkpoints."""
@@ -198,7 +198,7 @@ def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path):
            "melt.temperature=680,720", "--jobs", "2", "--out", str(out), "--no-montage",
            "--no-render", "--set", "end_time=0.06"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env=killed_run_env)
     first = out / "000_melt.temperature=680" / "frames" / "frame_00002.npz"
     t0 = time.time()
     while not first.exists():
@@ -210,7 +210,7 @@ def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path):
     assert "Run the same command again" in err and "Traceback" not in err
     rows = _csv(out / "sweep.csv")
     assert any("interrupted" in r["status"] for r in rows), rows
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=killed_run_env)
     assert r.returncode == 0, r.stderr
     rows = _csv(out / "sweep.csv")
     assert all(row["status"].startswith("completed") for row in rows)
