@@ -542,3 +542,20 @@ def test_a_lock_left_in_the_kernel_cache_by_a_killed_run_does_not_break_later_ru
     assert runtime.clear_stale_cache_locks(cache) == [] and young.exists()
     assert runtime.clear_stale_cache_locks(
         cache, now=time.time() + 2 * runtime.STALE_LOCK_AGE_S) == [young]
+
+
+def test_a_run_that_failed_before_its_first_frame_does_not_block_its_rerun(tmp_path, capsys):
+    """A case whose STL is missing fails while the mould is built, after the output folder was
+    made; the corrected case, run with the very same command, takes the folder."""
+    from taichi_cast.cli import main
+    case = tmp_path / "plate.toml"
+    good = (HERE / "cases" / "tiny_feeding_plate_2d.toml").read_text().replace(
+        '"../../moulds/feeding_plate.stl"', f'"{(HERE.parent / "moulds" / "feeding_plate.stl")}"')
+    case.write_text(good.replace("feeding_plate.stl", "feeding_plate_typo.stl"))
+    out = tmp_path / "out"
+    args = ["run", str(case), "--out", str(out), "--quiet", "--no-render", "--end-time", "0.02"]
+    assert main(args) == 2
+    assert "feeding_plate_typo.stl" in capsys.readouterr().err
+    case.write_text(good)
+    assert main(args) == 0, capsys.readouterr().err
+    assert json.loads((out / "run.json").read_text())["status"].startswith("completed")

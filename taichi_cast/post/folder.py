@@ -212,8 +212,13 @@ class RunFolder:
         return self.frames_dir.is_dir() and self.manifest_path.is_file()
 
     def held(self) -> list[str]:
-        """The names that show a run is already here (run.json, frames, checkpoints)."""
-        return [n for n in (MANIFEST, FRAMES, CHECKPOINTS) if (self.path / n).exists()]
+        """The names that show a run is already here: frames written, checkpoints kept, and the
+        run.json of such a run. A folder whose run wrote no frame (it failed while the case was
+        being built) holds nothing to keep: the next run takes it."""
+        held = [FRAMES] if self.has_frames() else []
+        if self.checkpoints_dir.is_dir() and any(self.checkpoints_dir.iterdir()):
+            held.append(CHECKPOINTS)
+        return [MANIFEST, *held] if held and self.manifest_path.is_file() else held
 
     def frames(self) -> list[Path]:
         """The frame files, in order (not a temporary one left by a crash while writing)."""

@@ -256,8 +256,8 @@ class RunRecorder:
                     f"'{out}' already holds a run ({', '.join(held)}): add --overwrite to replace "
                     f"it, --resume to continue it from its last checkpoint, or choose another "
                     f"--out.")
-            if overwrite and not resume:
-                folder.clear_outputs()
+            if (overwrite or not held) and not resume:
+                folder.clear_outputs()          # also what a run that wrote no frame left
             folder.frames_dir.mkdir(exist_ok=True)
         except OSError as err:
             raise TaichiCastError(f"cannot create the output folder '{out}': {err.strerror}. "
