@@ -72,6 +72,12 @@ def _corpus():
         "spacing = 0.005", "spacing = 5.0")), ["sph.spacing", "spacing"])
     c["case/end_time_zero"] = (lambda tmp: _run_case(tmp, GOOD.replace(
         "end_time = 1.0", "end_time = 0.0")), ["end_time", "greater than 0"])
+    c["case/end_time_negative_by_set"] = (lambda tmp: [*_run_case(tmp, GOOD), "--set",
+                                                       "end_time=-1"],
+                                          ["end_time", "greater than 0", "--set end_time="])
+    c["case/material_table_misspelt_key"] = (lambda tmp: _run_case(tmp, GOOD + (
+        '\n[materials.mine]\nbase = "water"\ndensty = 990.0\n')),
+        ["materials.mine.densty", "Did you mean 'density'", "Valid keys here: base, "])
     c["case/not_utf8"] = (lambda tmp: _run_file(tmp, b"\xff\xfe\x00garbage"), ["UTF-8"])
     c["case/nan_value"] = (lambda tmp: _run_case(tmp, GOOD.replace(
         "end_time = 1.0", "end_time = nan")), ["end_time", "got nan"])
@@ -86,6 +92,9 @@ def _corpus():
                                  ["sph.spacingg", "spacing"])
     # STL files
     c["stl/missing"] = (lambda tmp: ["mould", str(tmp / "nope.stl")], ["does not exist"])
+    # a command-line path is read from the current folder; there is no case file
+    c["stl/missing_relative"] = (lambda tmp: ["mould", "no_such_part.stl"],
+                                 ["does not exist", "read from " + str(Path.cwd())])
     c["stl/a_folder"] = (lambda tmp: ["mould", str(tmp)], ["is a folder", "STL file inside"])
     c["stl/case_names_a_folder"] = (lambda tmp: _run_case(tmp, GOOD + (
         '\n[mould]\nstl = "."\nsection = {normal = "y", offset = 0.0}\n')),

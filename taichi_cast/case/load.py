@@ -28,11 +28,13 @@ def _format_loc(loc) -> str:
 
 
 def _model_at(loc) -> type[BaseModel] | None:
-    """The model class that owns the key at `loc` (for 'did you mean')."""
+    """The model class that owns the key at `loc` (for 'did you mean'); the names of a table of
+    named entries ([materials.NAME]) are stepped over."""
     model: Any = Case
-    for part in loc[:-1]:
-        if isinstance(part, int):
-            continue
+    parts = [p for p in loc[:-1] if not isinstance(p, int)]
+    i = 0
+    while i < len(parts):
+        part = parts[i]
         fld = model.model_fields.get(part) or next(
             (f for f in model.model_fields.values() if f.alias == part), None)
         if fld is None:
@@ -45,8 +47,20 @@ def _model_at(loc) -> type[BaseModel] | None:
         nxt = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
         if nxt is None:
             return None
+        if any(getattr(c, "__origin__", None) is dict for c in [ann, *args]):
+            i += 1                                 # the entry's own name
         model = nxt
+        i += 1
     return model
+
+
+def _field_at(loc):
+    """The model field at `loc`, or None."""
+    model = _model_at(loc) if loc else None
+    if model is None or isinstance(loc[-1], int):
+        return None
+    return model.model_fields.get(loc[-1]) or next(
+        (f for f in model.model_fields.values() if f.alias == loc[-1]), None)
 
 
 def _valid_keys(model: type[BaseModel]) -> list[str]:
@@ -73,7 +87,14 @@ def format_validation_error(err: ValidationError, source: str) -> str:
             where = f"key '{path}'" if loc else "case"
             val = e.get("input")
             shown = "" if isinstance(val, dict) else f" (got {val!r})"
-            lines.append(f"  - {where}{shown}: {msg}")
+            fix = ""
+            fld = _field_at(loc)
+            if fld is not None and not isinstance(val, dict):
+                # what the key means, and where to change it
+                what = f" ({fld.description})" if fld.description else ""
+                fix = (f". Change '{path}'{what} in the case file, or with --set {path}=VALUE; "
+                       f"every key: docs/case-reference.md")
+            lines.append(f"  - {where}{shown}: {msg}{fix}")
     return "\n".join(lines)
 
 

@@ -111,12 +111,14 @@ def load_mesh(path, units="m", scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0
     import trimesh
 
     p = Path(path)
+    # a path from the command line is relative to the current folder (a case's own are resolved
+    # against the case file before they come here)
+    where = "" if p.is_absolute() else f" (a relative path is read from {Path.cwd()})"
     if p.is_dir():
-        raise MouldError(f"mould STL '{p}' is a folder, not a file: give the path of the STL file "
-                         f"inside it (relative to the case file).")
+        raise MouldError(f"STL '{p}' is a folder, not a file: give the path of the STL file "
+                         f"inside it{where}.")
     if not p.is_file():
-        raise MouldError(f"mould STL '{p}' does not exist: give the path of an STL file (relative "
-                         f"to the case file).")
+        raise MouldError(f"STL '{p}' does not exist: give the path of an STL file{where}.")
     if p.stat().st_size == 0:
         raise MouldError(f"mould STL '{p}' is empty (0 bytes): export the part again from CAD.")
     try:
