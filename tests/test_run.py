@@ -209,5 +209,25 @@ def test_the_progress_bar_does_not_flood_a_log(tmp_path):
     r = _cli("run", str(MOULDS / "dambreak_2d.toml"), "--quick", "--no-render", "--out",
              str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
-    draws = r.stderr.count("s(sim)") + r.stderr.count(" s [")
+    draws = r.stderr.count(" s simulated")
     assert 1 <= draws <= 6, r.stderr[-2000:]
+    # the stage and the simulated time, no estimate over the case's end_time cap (it once
+    # predicted hours for runs of minutes), no fill for a released block
+    assert "flow 0.05 s simulated | " in r.stderr and "<" not in r.stderr, r.stderr[-2000:]
+    assert "filled" not in r.stderr.split("dambreak_2d:")[0]
+
+
+def test_the_progress_line_estimates_the_heat_only_stage_from_its_solid_fraction():
+    """Time left = (1 - f_s) over the solid fraction's rate per wall second in the last frames;
+    none in the flow stage, or before the rate is measurable."""
+    from taichi_cast.run.progress import Progress
+    bar = Progress(solidifies=True, pour=True)
+    bar.frame(1.0, "flow", 0.5, 0.0, wall=5.0)
+    assert bar.describe(1.0) == "flow 1 s simulated, filled 50 %"
+    bar.frame(3.0, "heat", 1.0, 0.2, wall=10.0)
+    assert bar.describe(3.0) == "heat only 3 s simulated, 20 % solid"
+    bar.frame(30.0, "heat", 1.0, 0.4, wall=20.0)
+    assert bar.describe(30.0).endswith("40 % solid, about 30 s left")
+    bar.frame(60.0, "heat", 1.0, 0.5, wall=140.0)     # slower: the window's mean rate
+    assert bar.describe(60.0).endswith("50 % solid, about 4 min left")   # 0.5 * 130 / 0.3
+    bar.close()

@@ -340,12 +340,9 @@ class RunRecorder:
         for w in res.warnings:
             print(f"taichi-cast: warning: {w}", file=sys.stderr)
         if not self.quiet:
-            from tqdm import tqdm
-            # a log file (not a terminal) gets a line every 10 s instead of a redraw every 0.1 s
-            self._bar = tqdm(total=self.end, unit="s(sim)",
-                             bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s "
-                                        "[{elapsed}<{remaining}]", file=sys.stderr,
-                             mininterval=0.1 if sys.stderr.isatty() else 10.0)
+            from .progress import Progress
+            self._bar = Progress(solidifies=case.process.until == "solidified",
+                                 pour=sim.pour is not None)
         self._t0 = time.perf_counter()
         self._last_ckpt = {"t": sim.t, "wall": self._t0}
 
@@ -360,6 +357,9 @@ class RunRecorder:
         self.folder.write_frame(k, snap)
         self.manifest["frames"] = k + 1
         self.history.append(history_row(snap, sim.fill_fraction))
+        if self._bar is not None:
+            self._bar.frame(sim.t, sim.stage, sim.fill_fraction, self.history[-1][4],
+                            self.wall_s())
         if k == 0:
             return
         out = self.case.output
@@ -373,9 +373,7 @@ class RunRecorder:
 
     def progress(self, t: float):
         if self._bar is not None:
-            # update, not refresh: refresh redraws every call, ignoring mininterval, and a log
-            # file got a line per 25 steps (issue 16)
-            self._bar.update(min(t, self.end) - self._bar.n)
+            self._bar.step(min(t, self.end))
 
     def write_checkpoint(self, k: int):
         from . import checkpoint as ckpt
