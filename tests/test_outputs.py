@@ -152,3 +152,19 @@ def test_surface_meshes_of_a_2d_run_are_refused_with_the_reason(run, capsys):
     assert not run.casting_surface_path.exists()
     video = run.manifest()["render"]["videos"]["temperature"]
     assert video["style"] == "particles" and "2D" in video["style_reason"]
+
+
+def test_a_released_block_shows_no_fill(run):
+    """A block put in the die (no pour, no shot) has no fill: summary.json's fill figures are
+    null, no frame is stamped with one, and the result maps are the time to solid and Niyama
+    only, one row of two (a fill-time and an end-of-fill panel would be empty or mean nothing)."""
+    from PIL import Image
+
+    from taichi_cast.post.pictures import frame_lines
+    m, s = run.manifest(), json.loads(run.summary_path.read_text())
+    assert m["fill"]["applies"] is False and m["fill"]["fill_fraction"] > 0
+    assert s["filled_fraction"] is None and s["fill_time_s"] is None
+    assert frame_lines("c", 0.5, m["fill"]) == ["c", "t = 500.0 ms"]
+    pour = {"applies": True, "history": [[0.5, 0.25]]}
+    assert frame_lines("c", 0.5, pour) == ["c", "t = 500.0 ms", "fill 25 %"]
+    assert Image.open(run.result_maps_picture).size == (1200, 450)

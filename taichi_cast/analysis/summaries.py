@@ -107,7 +107,9 @@ def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: 
     by_volume: the melt's volume at its density in the cavity over the cavity's; pourer: the
     regulated pour's record (solver/pour.py: ended_by, throttle, rate history)."""
     pourer = pourer or {}
-    out = {"fill_fraction": fill_fraction, "fill_fraction_by_mass": fill_fraction,
+    # without a pour or a shot the melt is where the case put it (a released block): a fill
+    # fraction and fill time are kept for the record but mean nothing and are not shown
+    out = {"applies": plan is not None, "fill_fraction": fill_fraction, "fill_fraction_by_mass": fill_fraction,
            "fill_fraction_by_volume": by_volume, "fill_time_s": fill_time,
            "filled": fill_time is not None, "filled_by": fill_reason,
            "ended_by": pour_ended_by(fill_time=fill_time, fill_reason=fill_reason, plan=plan,

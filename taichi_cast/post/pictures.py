@@ -229,6 +229,17 @@ def choose_style(style: str, ren: "Renderer", snap: dict, mode: str, scale, lut,
                          f"particles, over the {SURFACE_BUDGET_S} s budget")
 
 
+def frame_lines(name: str, t: float, fill: dict) -> list[str]:
+    """The text stamped on a frame: the case, the time, and the fill of a pour or a shot at that
+    time (run.json's fill; a released block has no fill to show)."""
+    lines = [name, f"t = {t * 1000:.1f} ms" if t < 1 else f"t = {t:.2f} s"]
+    if fill.get("applies", True):
+        now = next((ff for tt, ff in fill.get("history", []) if abs(tt - t) < 1e-9), None)
+        if now is not None:
+            lines.append(f"fill {now * 100:.0f} %")
+    return lines
+
+
 def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720),
                fps: float = 30.0, png="key", arch: str = "cpu", out_name=None,
                clip=None, style: str = "auto") -> dict:
@@ -281,18 +292,14 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
                                  dx, ratio, fill_map, clip, centre)
     timings = {}
     t0 = time.perf_counter()
-    fill_hist = manifest.get("fill", {}).get("history", [])
+    fill = manifest.get("fill", {})
     try:
         for f in frames:
             snap = run.read_frame(f)
             img = render_snapshot(ren, snap, mode, scale, lut, cam, 0.5 * dx, fill_map, clip,
                                   centre=centre, style=style, smoothing_ratio=ratio,
                                   timings=timings)
-            t = float(snap["t"])
-            fill = next((ff for tt, ff in fill_hist if abs(tt - t) < 1e-9), None)
-            lines = [case["name"], f"t = {t * 1000:.1f} ms" if t < 1 else f"t = {t:.2f} s"]
-            if fill is not None:
-                lines.append(f"fill {fill * 100:.0f} %")
+            lines = frame_lines(case["name"], float(snap["t"]), fill)
             writer.add(overlay(img, lines, scale, lut, LABELS[mode]))
     finally:
         writer.close()

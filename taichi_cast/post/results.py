@@ -57,6 +57,7 @@ def particle_maps(run_dir) -> dict:
     return {"x": x[melt], "fill_time": fill_time[melt], "T_end_of_fill": T_fill[melt], **extra,
             # Niyama (K s)^0.5 / m -> the customary (K s)^0.5 / mm
             "t_solid": t_solid[melt], "niyama": last["niyama"][melt] / 1000.0,
+            "T_end": last["T"][melt].astype(np.float64),
             "dx": dx, "t_fill": t_fill}
 
 
@@ -68,6 +69,7 @@ def result_maps(run_dir, picture=None) -> str:
     folder = RunFolder(run_dir)
     maps = particle_maps(folder.path)
     run = folder.manifest()
+    last_t = run.get("simulated_time", 0.0)
     x = maps["x"]
     dim = x.shape[1]
     if dim == 3:
@@ -83,27 +85,52 @@ def result_maps(run_dir, picture=None) -> str:
     panels = [("fill_time", "fill time (s)", "viridis"),
               ("T_end_of_fill", "T at end of fill (°C)", "inferno"),
               ("t_solid", "solid at (s, from the start)", "magma"),
-              ("niyama", "Niyama ((K s)^0.5 / mm)", "RdYlGn")]
-    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
+              ("niyama", f"Niyama ((K s)^0.5 / mm), < {NIYAMA_RISK:g} marked", "RdYlGn")]
+    if not run.get("fill", {}).get("applies", True):
+        panels = panels[2:]            # no pour or shot: no fill to map
+    # a map that has nothing to show (the melt never solid, say) is left out, not drawn empty
+    panels = [pn for pn in panels if not np.all(np.isnan(maps[pn[0]][sel]))]
+    if not panels:                     # nothing solid yet (a short run): where the melt stands
+        panels = [("T_end", f"T at t = {float(last_t):.3g} s (°C)", "inferno")]
+    rows, cols = (2, 2) if len(panels) > 2 else (1, len(panels))
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 7.5) if rows == 2 else (6 * cols, 4.5),
+                             squeeze=False)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_visible(False)
     last = run.get("solidification", {}).get("last_to_freeze")
+    mm = 1000.0
+    size = max(1.0, 3000.0 / max(len(px), 1) ** 0.5)
     for ax, (key, label, cmap) in zip(axes.ravel(), panels):
         v = maps[key][sel]
         if np.all(np.isnan(v)):
             ax.text(0.5, 0.5, f"{label}:\nnot available in this run", ha="center", va="center",
                     transform=ax.transAxes)
+        elif key == "niyama":
+            # 0 .. 3x the risk threshold, as on the porosity map: a scale set by the few largest
+            # values (80 and more where the gradient is steep) would paint the risk side red
+            ok = np.isfinite(v)
+            hi = min(float(np.nanpercentile(v[ok], 99)), 3.0 * NIYAMA_RISK)
+            sc = ax.scatter(px[ok] * mm, pz[ok] * mm, c=v[ok], s=size, cmap=cmap, vmin=0.0,
+                            vmax=max(hi, 1e-9), linewidths=0)
+            fig.colorbar(sc, ax=ax, label="Niyama ((K s)^0.5 / mm)", shrink=0.85, extend="max")
+            risk = ok & (v < NIYAMA_RISK)
+            if risk.any():
+                ax.scatter(px[risk] * mm, pz[risk] * mm, s=size * 0.3, marker="x", color="k",
+                           linewidths=0.3, label=f"Niyama < {NIYAMA_RISK:g}: "
+                                                 f"{100 * risk.sum() / ok.sum():.0f} % of the section")
+                ax.legend(loc="lower left", fontsize=8)
         else:
-            lo, hi = np.nanpercentile(v, [1, 99]) if key == "niyama" else (np.nanmin(v), np.nanmax(v))
-            sc = ax.scatter(px, pz, c=v, s=max(1.0, 3000.0 / max(len(px), 1) ** 0.5), cmap=cmap,
-                            vmin=lo, vmax=hi, linewidths=0)
+            sc = ax.scatter(px * mm, pz * mm, c=v, s=size, cmap=cmap, vmin=np.nanmin(v),
+                            vmax=np.nanmax(v), linewidths=0)
             fig.colorbar(sc, ax=ax, label=label, shrink=0.85)
         if key == "t_solid" and last:
             c = last["centroid_m"]
-            ax.plot(c[0], c[-1], "x", color="cyan", ms=10, mew=2)
-            ax.annotate("last to freeze", (c[0], c[-1]), color="cyan", xytext=(5, 5),
+            ax.plot(c[0] * mm, c[-1] * mm, "x", color="cyan", ms=10, mew=2)
+            ax.annotate("last to freeze", (c[0] * mm, c[-1] * mm), color="cyan", xytext=(5, 5),
                         textcoords="offset points", fontsize=8)
         ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel(("z" if dim == 3 else "y") + " (mm)")
         ax.set_title(label)
     fig.suptitle(f"{run['case']}: result maps ({where})")
     return _save(fig, picture or folder.result_maps_picture)
@@ -198,7 +225,7 @@ def porosity_panels(folder: RunFolder, ax_porosity, ax_niyama, fig, size=None) -
     for ax in (ax_porosity, ax_niyama):
         ax.set_aspect("equal")
         ax.set_xlabel("x (mm)")
-        ax.set_ylabel("z (mm)")
+        ax.set_ylabel(("z" if x.shape[1] == 3 else "y") + " (mm)")
     return where
 
 
@@ -363,7 +390,9 @@ def history_plot(run_dir, picture=None) -> str:
     t = rows[:, 0]
     scale_ms = t.max() < 2.0
     tt = t * 1000 if scale_ms else t
-    ax.plot(tt, rows[:, 1] * 100, color="tab:blue", label="fill fraction")
+    pour = run.get("fill", {}).get("applies", True)
+    if pour:                           # a released block has no fill to draw
+        ax.plot(tt, rows[:, 1] * 100, color="tab:blue", label="fill fraction")
     ax.plot(tt, rows[:, 4] * 100, color="tab:green", ls="--", label="solid fraction (mass)")
     ax.set_xlabel("time (ms)" if scale_ms else "time (s)")
     ax.set_ylabel("%")
@@ -379,7 +408,8 @@ def history_plot(run_dir, picture=None) -> str:
         # the fill and the solidification on one axis: linear through the fill, log after it
         for a in (ax, ax2):
             a.set_xscale("symlog", linthresh=t_fill * (1000 if scale_ms else 1))
-    ax.set_title(f"{run['case']}: fill and melt temperature")
+    ax.set_title(f"{run['case']}: " + ("fill and melt temperature" if pour
+                                        else "solid fraction and melt temperature"))
     return _save(fig, picture or folder.history_picture)
 
 

@@ -58,6 +58,8 @@ def resolved_case(case: Case, sim) -> Case:
 def summary(manifest: dict) -> dict:
     """The headline numbers of a run, from its manifest (run.json has the detail)."""
     fill = manifest.get("fill", {})
+    if not fill.get("applies", True):
+        fill = {}                      # no pour or shot: there is no fill to report
     sol = manifest.get("solidification", {})
     d = manifest.get("defects", {})
     out = manifest.get("outflow", {})
