@@ -168,3 +168,21 @@ def test_a_released_block_shows_no_fill(run):
     pour = {"applies": True, "history": [[0.5, 0.25]]}
     assert frame_lines("c", 0.5, pour) == ["c", "t = 500.0 ms", "fill 25 %"]
     assert Image.open(run.result_maps_picture).size == (1200, 450)
+
+
+def test_a_short_run_gives_a_video_to_watch(run, tmp_path):
+    """A short run still has frames to watch and a video of a few seconds: the frame rate is
+    raised to output.min_frames over end_time (a generated 3D case's 10 fps gave a 0.3 s run four
+    frames), and few frames play slower (four at 30 fps lasted 0.13 s)."""
+    import imageio.v2 as iio
+
+    from taichi_cast.post.pictures import MIN_VIDEO_SECONDS, playback_fps
+    from taichi_cast.run.runner import RunRecorder
+    case = load_case(TINY, ["output.fps=10"])
+    assert RunRecorder(case, tmp_path / "a", end_time=0.3).fps == pytest.approx(24 / 0.3)
+    assert RunRecorder(case, tmp_path / "b", end_time=30.0).fps == 10.0
+    assert playback_fps(30.0, 4) == 1.0 and playback_fps(30.0, 60) == 15.0
+    assert playback_fps(30.0, 600) == 30.0
+    video = iio.get_reader(run.video_path("temperature"))
+    frames, fps = video.count_frames(), video.get_meta_data()["fps"]
+    assert 4 <= frames < 4 * MIN_VIDEO_SECONDS and frames / fps >= MIN_VIDEO_SECONDS - 0.1

@@ -200,7 +200,7 @@ def quick_case(case: Case) -> Case:
     end = min(case.end_time, QUICK_HEAT_TIME if from_start else QUICK_FLOW_TIME)
     sph = case.sph.model_copy(update={"spacing": case.sph.spacing * QUICK_SPACING_FACTOR})
     output = case.output.model_copy(update={
-        "fps": max(case.output.fps, 3.0 / end),
+        "fps": max(case.output.fps, 3.0 / end), "min_frames": 3,
         "heat_frame_interval": min(case.output.heat_frame_interval, end / 3.0)})
     return case.model_copy(update={"sph": sph, "end_time": end, "output": output,
                                    "name": case.name})

@@ -302,6 +302,9 @@ class Process(_Strict):
 
 class Output(_Strict):
     fps: float = Field(50.0, gt=0, le=100000, description="snapshot frames per simulated second")
+    min_frames: int = Field(
+        24, ge=1, le=10000, description="a run to end_time has at least this many flow frames "
+                                        "(fps is raised for a short end_time)")
     heat_frame_interval: float = Field(
         1.0, gt=0, description="simulated seconds between frames in the heat-only stage")
     checkpoint_interval: Optional[float] = Field(

@@ -192,6 +192,17 @@ class VideoWriter:
         self._writer.close()
 
 
+# a video plays for at least this long: a short run's few frames are shown slower rather than
+# flashing by (four frames at 30 fps made a 0.13 s video), never slower than MIN_PLAYBACK_FPS
+MIN_VIDEO_SECONDS = 4.0
+MIN_PLAYBACK_FPS = 1.0
+
+
+def playback_fps(fps: float, frames: int) -> float:
+    """The video's frame rate: [render] fps, lowered so that `frames` last MIN_VIDEO_SECONDS."""
+    return min(fps, max(frames / MIN_VIDEO_SECONDS, MIN_PLAYBACK_FPS))
+
+
 SURFACE_BUDGET_S = 0.5      # 'auto' draws the melt as a surface in 3D where a frame costs this
 
 
@@ -284,6 +295,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     names = {}
     for key, at in keys.items():
         names.setdefault(at["frame"], []).append(key)
+    fps = playback_fps(fps, len(frames))
     writer = VideoWriter(run.video_path(name), fps, run.png_dir(name) if png != "none" else None,
                          names if png == "key" else None)
     ratio = float(case["sph"].get("smoothing_ratio", 1.3))
@@ -305,6 +317,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
         writer.close()
     seconds = time.perf_counter() - t0
     return {"video": str(writer.path), "frames": writer.frames, "seconds": seconds,
+            "playback_fps": fps, "video_s": writer.frames / fps,
             "ms_per_frame": 1000 * seconds / max(writer.frames, 1), "png": png,
             "style": style, "style_reason": reason,
             "reconstruct_ms_per_frame": 1000 * timings.get("reconstruct_s", 0.0)

@@ -212,8 +212,8 @@ class RunRecorder:
         sim = Simulation(case)
         rec.start(sim, setup_s)             # restore the checkpoint; case.resolved.toml, run.json
         with rec.signals:
-            sim.run(end_time=rec.end, on_frame=rec.on_frame, progress=rec.progress,
-                    resume_frame=rec.resume_frame)   # frames and checkpoints
+            sim.run(end_time=rec.end, fps=rec.fps, on_frame=rec.on_frame,
+                    progress=rec.progress, resume_frame=rec.resume_frame)   # frames, checkpoints
         rec.finish()                        # (also after an error) fill map, run.json, summary
 
     `manifest` is the run.json being written; `status` goes running -> completed / interrupted /
@@ -227,6 +227,9 @@ class RunRecorder:
         self.arch = arch
         self.quiet = quiet
         self.end = case.end_time if end_time is None else end_time
+        # a short run still gets frames enough to watch (a generated 3D case's 10 fps gave a
+        # 0.3 s run four frames)
+        self.fps = max(case.output.fps, case.output.min_frames / self.end)
         self.digest = case_hash(case)
         self.signals = _Signals()
         self.sim = None
@@ -332,7 +335,8 @@ class RunRecorder:
                          "interface_htc_source": res.interface_htc_source,
                          "free_surface_loss": res.surface_loss,
                          "property_tables": res.law_nodes},
-            "end_time": self.end, "frames": 0, "steps": 0, "simulated_time": 0.0,
+            "end_time": self.end, "frame_rate": self.fps, "frames": 0, "steps": 0,
+            "simulated_time": 0.0,
             "setup_s": setup_s, "wall_s": 0.0, "command": sys.argv,
             "warnings": list(res.warnings), "checkpoints": [], "resumed": self.resumed,
         }
@@ -543,8 +547,8 @@ def run_case(case: Case, out: str | Path, arch: str = "cpu", end_time: float | N
     rec.start(sim, setup_s=time.perf_counter() - t_setup)
     try:
         with rec.signals:
-            sim.run(end_time=rec.end, on_frame=rec.on_frame, progress=rec.progress,
-                    resume_frame=rec.resume_frame)
+            sim.run(end_time=rec.end, fps=rec.fps, on_frame=rec.on_frame,
+                    progress=rec.progress, resume_frame=rec.resume_frame)
         rec.manifest["status"] = "completed"
     except _Stop as stop:
         rec.interrupted(stop)
