@@ -179,7 +179,7 @@ def test_a_short_run_gives_a_video_to_watch(run, tmp_path):
     from taichi_cast.post.pictures import MIN_VIDEO_SECONDS, playback_fps
     from taichi_cast.run.runner import RunRecorder
     case = load_case(TINY, ["output.fps=10"])
-    assert RunRecorder(case, tmp_path / "a", end_time=0.3).fps == pytest.approx(24 / 0.3)
+    assert RunRecorder(case, tmp_path / "a", end_time=0.3).fps == pytest.approx(23 / 0.3)   # and t = 0
     assert RunRecorder(case, tmp_path / "b", end_time=30.0).fps == 10.0
     assert playback_fps(30.0, 4) == 1.0 and playback_fps(30.0, 60) == 15.0
     assert playback_fps(30.0, 600) == 30.0

@@ -69,7 +69,8 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "run",
                         str(MOULDS / "dambreak_2d.toml"), "--out", str(out), "--end-time", "0.02",
-                        "--set", "output.fps=200", "--set", "render.size=[160, 96]", "--quiet"],
+                        "--set", "output.fps=200", "--set", "output.min_frames=5",
+                        "--set", "render.size=[160, 96]", "--quiet"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     # the run rendered by default: [render] modes, PNGs, ParaView, timings in run.json

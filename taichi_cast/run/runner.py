@@ -229,7 +229,7 @@ class RunRecorder:
         self.end = case.end_time if end_time is None else end_time
         # a short run still gets frames enough to watch (a generated 3D case's 10 fps gave a
         # 0.3 s run four frames)
-        self.fps = max(case.output.fps, case.output.min_frames / self.end)
+        self.fps = max(case.output.fps, (case.output.min_frames - 1) / self.end)
         self.digest = case_hash(case)
         self.signals = _Signals()
         self.sim = None
