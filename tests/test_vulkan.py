@@ -44,9 +44,35 @@ def vulkan():
     r = subprocess.run([sys.executable, "-c", CHECK_VULKAN], capture_output=True, text=True,
                        timeout=120)
     if r.returncode != 0:
-        why = (r.stdout + r.stderr).strip()[-300:]
-        pytest.skip(f"no Vulkan driver here (on Debian/Ubuntu without a GPU: apt install "
-                    f"mesa-vulkan-drivers libvulkan1): {why}")
+        pytest.skip(skip_reason(r))
+
+
+def skip_reason(r) -> str:
+    """One readable line: the package's own message (on stdout, exit 77), else the last line of
+    Taichi's log without its colour codes and stamps."""
+    import re
+    ours = [ln for ln in r.stdout.splitlines() if "--arch vulkan" in ln]
+    if ours:
+        why = ours[-1]
+    else:
+        lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in r.stderr.splitlines()]
+        lines = [re.sub(r"^\[\w \d/:.]+\] (\[[^]]*\] )?", "", ln) for ln in lines if ln]
+        why = lines[-1] if lines else f"exit {r.returncode}"
+    return (f"no Vulkan driver here (on Debian/Ubuntu without a GPU: apt install "
+            f"mesa-vulkan-drivers libvulkan1): {why[:160]}")
+
+
+def test_the_skip_reason_is_one_readable_line(tmp_path):
+    """Without a Vulkan driver the tests skip with one line saying why (it once printed 300
+    characters of Taichi's log, colour codes and all)."""
+    script = tmp_path / "check.py"
+    script.write_text(CHECK_VULKAN)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "VK_ICD_FILENAMES": "/no/such/icd.json"})
+    assert r.returncode == 77
+    why = skip_reason(r)
+    assert "\n" not in why and "\x1b" not in why and "[W " not in why, why
+    assert why.endswith("Check the GPU driver, or run with --arch cpu."), why
 
 
 def _run_both(tmp_path_factory, name, case, *extra):
