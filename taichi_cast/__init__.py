@@ -11,7 +11,7 @@ try:
 except _NotInstalled:           # a source tree on sys.path that pip never installed
     __version__ = "0+unknown"
 
-from .case import Case, case_from_dict, load_case  # noqa: E402
+from .case import Case, case_from_dict, load_case, quick_case  # noqa: E402
 from .errors import CaseError, InstabilityError, ResourceError, TaichiCastError  # noqa: E402
 
 
@@ -26,8 +26,15 @@ def __getattr__(name):
     if name == "run_case":
         from .run.runner import run_case
         return run_case
+    if name == "case_for_part":
+        from .setup.part_case import case_for_part
+        return case_for_part
+    if name == "RunFolder":
+        from .post.folder import RunFolder
+        return RunFolder
     raise AttributeError(name)
 
 
-__all__ = ["Case", "case_from_dict", "load_case", "Simulation", "run_case", "sweep",
+__all__ = ["Case", "case_from_dict", "load_case", "quick_case", "Simulation", "run_case", "sweep",
+           "case_for_part", "RunFolder",
            "TaichiCastError", "CaseError", "InstabilityError", "ResourceError", "__version__"]

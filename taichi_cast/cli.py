@@ -406,7 +406,8 @@ def cmd_case(args) -> int:
             print(f"  gating        generated: basin {g['basin_diameter_m'] * 1e3:.3g} mm wide, "
                   f"sprue {g['sprue_diameter_m'] * 1e3:.3g} mm x {g['sprue_height_m'] * 1e3:.3g} "
                   f"mm (the flow needs {g['sprue_diameter_for_the_flow_m'] * 1e3:.3g} mm), "
-                  f"landing at ({g['landing_xy_m'][0] * 1e3:.4g}, {g['landing_xy_m'][1] * 1e3:.4g}) mm; "
+                  f"landing at ({g['landing_xy_m'][0] * 1e3:.4g}, "
+                  f"{g['landing_xy_m'][1] * 1e3:.4g}) mm; "
                   f"fused into {f['stl']}")
         else:
             print(f"  gating        generated: biscuit {g['plunger_diameter_m'] * 1e3:.3g} mm, "

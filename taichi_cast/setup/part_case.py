@@ -407,6 +407,13 @@ def make_case(o: PartOptions) -> PartCase:
     return PartCase(facts=facts, case_text=text, casting_stl=None if use_part else casting_stl)
 
 
+def case_for_part(stl, out, **options) -> dict:
+    """Write the case `taichi-cast case STL --out OUT` writes (options as PartOptions: units,
+    process, melt, particles, fill_time, ...) and return its facts (what the command prints;
+    facts["case"] is the case file)."""
+    return make_case(PartOptions(stl=str(stl), out=str(out), **options)).facts
+
+
 def _check_written(path: Path, t_fill: float) -> dict:
     """Load the written case as `taichi-cast run` will, sample its mould, and estimate the fill's
     steps and wall time."""
