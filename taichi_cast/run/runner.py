@@ -347,8 +347,10 @@ class RunRecorder:
             print(f"taichi-cast: warning: {w}", file=sys.stderr)
         if not self.quiet:
             from .progress import Progress
-            self._bar = Progress(solidifies=case.process.until == "solidified",
-                                 pour=sim.pour is not None)
+            until = case.process.until
+            ends_solid = until == "solidified" or (until == "end_time" and case.thermal.enabled
+                                                   and case.thermal.stop_when_solid)
+            self._bar = Progress(solidifies=ends_solid, pour=sim.pour is not None)
         self._t0 = time.perf_counter()
         self._last_ckpt = {"t": sim.t, "wall": self._t0}
 
