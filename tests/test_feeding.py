@@ -132,9 +132,14 @@ def test_a_closed_column_keeps_its_shrinkage_where_it_froze_last():
     assert r["pipe_m3"] == 0.0 and r["complete"]
     assert r["porosity_m3"] == pytest.approx(total, rel=1e-12)
     assert r["balance"]["relative_error"] == pytest.approx(0.0, abs=1e-12)
-    # the pore sits in cell 2, the last to freeze
+    # the pore sits in cell 2, the last to freeze: one cell, below the resolution of a cavity
+    # (2 x 2 cells), so it is reported as a pocket and counted as dispersed porosity
     assert np.argmax(res.porosity) == 2
-    assert r["porosity_regions"][0]["centroid_m"][1] == pytest.approx(2.5e-3, abs=0.6e-3)
+    assert r["regions"] == 0 and r["macro_porosity_m3"] == 0.0
+    pockets = r["pockets_below_resolution"]
+    assert pockets["count"] == 1 and pockets["volume_m3"] == pytest.approx(total, rel=1e-9)
+    assert pockets["largest"][0]["centroid_m"][1] == pytest.approx(2.5e-3, abs=0.6e-3)
+    assert r["dispersed_porosity_m3"] == pytest.approx(total, rel=1e-9)
 
 
 def test_an_open_column_feeds_everything_into_a_pipe_from_its_top():
@@ -299,3 +304,11 @@ def test_porosity_and_pipe_equal_the_liquid_to_solid_volume_change(name, request
     assert np.sum((last["porosity"][melt] + last["pipe"][melt]) * v) == pytest.approx(
         change, rel=1e-3)
     assert last["porosity"].max() <= 1.0 and last["pipe"].max() <= 1.0
+    # cavities are at least 2 x 2 cells; the smaller pockets are counted as dispersed, and the
+    # split adds up
+    assert all(c["cells"] >= r["cavity_min_cells"] == 4 for c in r["porosity_regions"])
+    pockets = r["pockets_below_resolution"]
+    assert all(c["cells"] < 4 for c in pockets["largest"])
+    assert r["macro_porosity_m3"] + r["dispersed_porosity_m3"] == pytest.approx(
+        r["porosity_m3"], rel=1e-9)
+    assert pockets["volume_m3"] <= r["dispersed_porosity_m3"] * (1 + 1e-9)

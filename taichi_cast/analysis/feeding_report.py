@@ -10,6 +10,12 @@ from scipy import ndimage
 # report's regions; below it is dispersed porosity (at most beta times the f_s left when the last
 # liquid around it froze: 0.054 * 0.3 = 1.6 % for A356)
 REGION_MIN_FRACTION = 0.02
+# a shrinkage cavity the particles resolve spans at least two spacings each way: 2 x 2 cells in
+# 2D, 2 x 2 x 2 in 3D. A smaller pocket (the demo's were single cells, each the last liquid
+# particle of a tiny region cut off by the particles' noisy freezing order) is below the
+# resolution: its volume is real shrinkage but where it sits is noise; it is reported as
+# dispersed porosity, with the pockets' count and volume
+CAVITY_MIN_CELLS = {2: 4, 3: 8}
 # the report lists the largest regions and pipes; the totals count all of them
 MAX_LISTED = 20
 
@@ -118,7 +124,10 @@ def pipes(x: np.ndarray, pipe_m3: np.ndarray, volume: np.ndarray, cavity_shape, 
 def build_report(*, t, frames, x, volume, porosity, pipe, totals, pending, cavity, origin, dx,
             up_axis, up_sign, cut_off, materials, complete) -> dict:
     dim = cavity.ndim
-    regions = porosity_regions(x, porosity, volume, cavity.shape, origin, dx)
+    found = porosity_regions(x, porosity, volume, cavity.shape, origin, dx)
+    min_cells = CAVITY_MIN_CELLS[dim]
+    regions = [r for r in found if r["cells"] >= min_cells]
+    pockets = [r for r in found if r["cells"] < min_cells]
     pipe_list = pipes(x, pipe, volume, cavity.shape, origin, dx, up_axis, up_sign)
     por, pip = float(porosity.sum()), float(pipe.sum())
     macro = float(sum(r["volume_m3"] for r in regions))
@@ -141,6 +150,10 @@ def build_report(*, t, frames, x, volume, porosity, pipe, totals, pending, cavit
                     "remelted_m3": totals["remelted"], "unplaced_m3": totals["unplaced"],
                     "relative_error": (accounted - net) / net if net > 0 else 0.0},
         "regions": len(regions), "porosity_regions": regions[:MAX_LISTED],
+        "cavity_min_cells": min_cells,
+        "pockets_below_resolution": {"count": len(pockets),
+                                     "volume_m3": float(sum(r["volume_m3"] for r in pockets)),
+                                     "largest": pockets[:MAX_LISTED]},
         "pipes": pipe_list[:MAX_LISTED],
         "cut_off_regions": len(cut_off),
         "cut_off": sorted(cut_off, key=lambda r: -r["porosity_m3"])[:MAX_LISTED],

@@ -203,6 +203,15 @@ def porosity_panels(folder: RunFolder, ax_porosity, ax_niyama, fig, size=None) -
         ax.scatter(x[drained, 0] * mm, x[drained, -1] * mm, s=size, marker="s", linewidths=0,
                    color=(0.3, 0.6, 1.0), alpha=np.clip(pipe[drained], 0.15, 1.0),
                    label="pipe (drained into the casting)")
+    # the cavities the particles resolve (at least 2 spacings each way) ringed; smaller pockets
+    # are below the resolution and counted as dispersed (analysis/feeding_report.py)
+    for k, r in enumerate(report.get("porosity_regions") or []):
+        c = np.asarray(r["centroid_m"]) * mm
+        if dim == 3 and abs(c[1] / mm - yc) > 2 * dx:       # not in this section
+            continue
+        ax.plot(c[0], c[-1], "o", mfc="none", mec="k", mew=1.2, ms=8 + 2 * np.sqrt(r["cells"]),
+                label="shrinkage cavity (at least 2 spacings across)" if k == 0 else None)
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower left", fontsize=8)
     ax.set_title("shrinkage porosity and pipe")
     ax = ax_niyama
@@ -240,10 +249,19 @@ def porosity_text(report: dict) -> str:
              + (f" {report['pipe_depth_m'] * 1e3:.3g} mm deep" if report['pipe_depth_m'] else "")
              + f"; balance {100 * report['balance']['relative_error']:+.2g} %"]
     regions = report.get("porosity_regions") or []
+    more = []
     if regions:
         r = regions[0]
         c = ", ".join(f"{v * 1e3:.0f}" for v in r["centroid_m"])
-        lines.append(f"largest cavity {r['volume_m3'] * scale:.3g} {unit} at ({c}) mm")
+        more.append(f"largest cavity {r['volume_m3'] * scale:.3g} {unit} at ({c}) mm")
+    pockets = report.get("pockets_below_resolution") or {}
+    if pockets.get("count"):
+        n = pockets["count"]
+        more.append(f"{n} pocket{'s' if n > 1 else ''} smaller than 2 spacings across "
+                    f"({pockets['volume_m3'] * scale:.3g} {unit}): below the resolution, counted "
+                    f"as dispersed")
+    if more:
+        lines.append("; ".join(more))
     if not report.get("complete"):
         lines.append("the melt is not all solid at the end: incomplete")
     return "\n".join(lines)
