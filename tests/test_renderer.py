@@ -137,3 +137,41 @@ def test_a_clip_plane_removes_the_mould_on_its_side():
     kind = np.array([1, 1, 0])                    # two mould particles, one melt
     keep = clip_mould(pts, kind, [0.0, 0.0, 0.0], [0.0, -1.0, 0.0])
     assert keep.tolist() == [False, True, True]   # the melt is never clipped
+
+
+def test_the_casting_outline_draws_the_parts_creases_and_silhouette(tmp_path):
+    """A 3D case's STL drawn as an outline: a box's 12 edges (its face diagonals are smooth and
+    never on the silhouette), a cylinder's rims always and its side lines only where its side
+    turns away from the camera; blended into the image along the projected edges."""
+    import trimesh
+
+    from taichi_cast.post.outline import OUTLINE_COLOUR, casting_outline, draw_outline, project
+    from taichi_cast.post.render import Camera
+    box = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(40.0, 30.0, 20.0)).export(box)
+    case = {"dim": 3, "mould": {"stl": str(box), "units": "mm", "scale": 1.0,
+                                "rotate": [0.0, 0.0, 0.0], "translate": [0.0, 0.0, 0.0]}}
+    ol = casting_outline(case)
+    cam = Camera(eye=(0.2, -0.25, 0.15), target=(0.0, 0.0, 0.0))
+    seg = ol.segments(cam)
+    assert len(seg) == 12
+    assert np.allclose(np.sort(np.abs(seg[:, 1] - seg[:, 0]).max(axis=1))[::4],
+                       [0.02, 0.03, 0.04])
+    img = np.zeros((96, 160, 3), np.uint8)
+    drawn = draw_outline(img, ol, cam)
+    lit = np.any(drawn > 0, axis=2)
+    corners, _ = project(seg.reshape(-1, 3), cam, 160, 96)
+    for px, py in corners.astype(int):         # every corner is on the outline
+        assert lit[max(py - 1, 0):py + 2, max(px - 1, 0):px + 2].any()
+    assert 100 < lit.sum() < 2000              # lines, not filled faces
+    assert np.allclose(drawn[lit][0], 0.55 * np.asarray(OUTLINE_COLOUR), atol=1)
+    # a cylinder seen from the side: its two rims plus two silhouette lines
+    cyl = tmp_path / "cyl.stl"
+    trimesh.creation.cylinder(radius=10.0, height=30.0, sections=48).export(cyl)
+    ol = casting_outline({**case, "mould": {**case["mould"], "stl": str(cyl)}})
+    side = ol.segments(Camera(eye=(0.3, 0.0, 0.0), target=(0.0, 0.0, 0.0)))
+    vertical = np.abs(side[:, 1, 2] - side[:, 0, 2]) > 0.029
+    assert len(side) - vertical.sum() == 2 * 48 and vertical.sum() == 2
+    # no outline for a box mould or a 2D case
+    assert casting_outline({"dim": 3, "mould": {}}) is None
+    assert casting_outline({**case, "dim": 2}) is None

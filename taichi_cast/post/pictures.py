@@ -88,13 +88,14 @@ def surface_mesh(snap: dict, melt: np.ndarray, value: np.ndarray, scale, lut, dx
 def render_snapshot(ren: "Renderer", snap: dict, mode: str, scale, lut: np.ndarray,
                     camera: Camera, radius: float, fill_map: dict | None = None, clip=None,
                     centre=None, style: str = "particles", smoothing_ratio: float = 1.3,
-                    timings: dict | None = None) -> np.ndarray:
+                    timings: dict | None = None, outline=None) -> np.ndarray:
     """One frame's picture. The melt coloured by `mode`: particles, or (style 'surface') its
     reconstructed surface in 3D and one filled region in 2D. The mould as particles, clipped by
     `clip` ([point, normal]: the side the normal points to is not drawn) or, in 3D with
     `centre`, cut away between the camera and the plane through `centre` facing it; in 3D the
     cut shows as a flat face coloured like the mould (the melt is never cut). `radius` is half
-    the spacing. `timings`, if given, receives the reconstruction's and the drawing's seconds."""
+    the spacing. `timings`, if given, receives the reconstruction's and the drawing's seconds;
+    `outline` (post/outline.py, 3D) draws the casting's own shape over the picture."""
     import time
     if style not in STYLES:
         raise ValueError(f"render style '{style}' is unknown: choose one of {', '.join(STYLES)}")
@@ -143,6 +144,9 @@ def render_snapshot(ren: "Renderer", snap: dict, mode: str, scale, lut: np.ndarr
         removed = wall & ((pts - plane[0]) @ plane[1] > 0)
         if removed.any():
             img = ghost(img, ren.render(pts[removed], colours[removed], float(radius), camera))
+    if outline is not None and dim == 3:
+        from .outline import draw_outline
+        img = draw_outline(img, outline, camera)
     if timings is not None:
         timings["reconstruct_s"] = timings.get("reconstruct_s", 0.0) + recon_s
         timings["draw_s"] = timings.get("draw_s", 0.0) + (time.perf_counter() - t1) \
@@ -287,6 +291,8 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     n_max = max(len(first["kind"]), run.frame_size(-1))     # a pour only adds particles
     ren = Renderer(w, h, n_max, arch=arch)
     dx = float(case["sph"]["spacing"])
+    from .outline import casting_outline
+    outline = casting_outline(case)
     name = out_name or mode
     png = {True: "all", False: "none"}.get(png, png)      # a bool: [render] png before issue 18
     if png not in ("key", "all", "none"):
@@ -310,7 +316,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
             snap = run.read_frame(f)
             img = render_snapshot(ren, snap, mode, scale, lut, cam, 0.5 * dx, fill_map, clip,
                                   centre=centre, style=style, smoothing_ratio=ratio,
-                                  timings=timings)
+                                  timings=timings, outline=outline)
             lines = frame_lines(case["name"], float(snap["t"]), fill)
             writer.add(overlay(img, lines, scale, lut, LABELS[mode]))
     finally:
