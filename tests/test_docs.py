@@ -95,3 +95,36 @@ def test_relative_links_resolve(page):
         if fragment and dest.suffix == ".md" and fragment not in _anchors(dest):
             bad.append(f"{target} (no heading #{fragment} in {dest.name})")
     assert not bad, f"{page.relative_to(ROOT)}: broken links: " + "; ".join(bad)
+
+
+def _readme_commands() -> list[list[str]]:
+    """Every `taichi-cast ...` command the README shows, in its code blocks and its table."""
+    import re
+    import shlex
+    text = (ROOT / "README.md").read_text()
+    found = []
+    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+        for line in block.splitlines():
+            line = line.split("#")[0].strip()
+            if line.startswith("taichi-cast "):
+                found.append(shlex.split(line)[1:])
+    for cell in re.findall(r"\| `(taichi-cast [^`]+)` \|\s*$", text, re.M):
+        found.append(shlex.split(cell)[1:])
+    return found
+
+
+def test_the_readmes_commands_parse_and_name_files_that_exist():
+    """The README's commands are ones the CLI takes, and the bundled files they name are there
+    (the shipped cases themselves run through the CLI in tests/test_run.py)."""
+    from taichi_cast.cli import build_parser
+    commands = _readme_commands()
+    assert len(commands) >= 10, commands
+    parser = build_parser()
+    for argv in commands:
+        try:
+            parser.parse_args(argv)
+        except SystemExit:
+            pytest.fail(f"the README's `taichi-cast {' '.join(argv)}` does not parse")
+        for arg in argv:
+            if arg.startswith("moulds/"):
+                assert (ROOT / arg).exists() or argv[argv.index(arg) - 1] == "--out", arg
