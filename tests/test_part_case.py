@@ -168,6 +168,9 @@ def test_die_case_writes_a_shot(tmp_path):
     assert rows[0][1] == pytest.approx(0.3)
 
 
+# slow (25-45 s): the die shot's path stays in the suite through test_die_casting.py and the
+# shipped thin_lid_shot_2d's --quick run
+@pytest.mark.slow
 def test_die_shot_is_not_stopped_by_its_own_biscuit(tmp_path):
     """The slow phase stands the biscuit full at more than the plunger's rho v^2: a shot is ended
     by the fill threshold only, never as 'backed up to the inlet' (it stopped at 4.7 %)."""
@@ -270,6 +273,9 @@ def test_inlet_in_the_wall_cuts_its_hole(tmp_path):
         _side_layout(tmp_path, -0.03, 1.0)
 
 
+# slow (15-29 s): inlets placed anywhere stay checked in test_inflow.py (positions, speeds,
+# the mass poured)
+@pytest.mark.slow
 def test_inlet_in_the_wall_pours(tmp_path):
     _side_layout(tmp_path, -0.004, 1.0)
     r = _cli("run", tmp_path / "side.toml", "--no-render", "--quiet", "--out", tmp_path / "run",

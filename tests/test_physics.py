@@ -88,6 +88,9 @@ def test_mass_is_conserved_exactly(settled_tank):
     assert (sim.snapshot()["kind"] == FLUID).sum() == sim.n_fluid
 
 
+# slow (20-39 s): the flow's validations in the default suite are the hydrostatic tanks and
+# Torricelli's outflow; the dam break's front is also in benchmarks/dambreak_convergence.py
+@pytest.mark.slow
 def test_dambreak_surge_front_against_martin_moyce():
     a, dx = 0.1, 0.0025
     sim = Simulation(dambreak_2d(spacing=dx, a=a))

@@ -135,7 +135,8 @@ def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path, kille
 
 def test_overwrite_replaces_and_refusal_keeps(tmp_path):
     out = tmp_path / "o"
-    args = ["run", str(COOL), "--out", str(out), "--quiet", "--end-time", "0.5"]
+    # no render: what is replaced or refused is the run's folder, rendered or not
+    args = ["run", str(COOL), "--out", str(out), "--quiet", "--end-time", "0.5", "--no-render"]
     assert _cli(*args).returncode == 0
     first = (out / "run.json").read_text()
     r = _cli(*args)

@@ -14,9 +14,12 @@ from taichi_cast.simulation import Simulation
 SHIPPED = sorted(MOULDS.glob("*.toml"))
 
 
-@pytest.mark.parametrize("make", [lambda: dambreak_2d(spacing=0.005, sort_every=3),
-                                  lambda: pour_on_plate(spacing=0.002, end_time=0.05)],
-                         ids=["flow", "thermal"])
+@pytest.mark.parametrize("make", [
+    lambda: dambreak_2d(spacing=0.005, sort_every=3),
+    # slow (28-53 s): the flow case and the killed-and-resumed run's identical frames
+    # (test_reliability.py, a pour with heat) keep determinism in the default suite
+    pytest.param(lambda: pour_on_plate(spacing=0.002, end_time=0.05), marks=pytest.mark.slow)],
+    ids=["flow", "thermal"])
 def test_same_case_twice_gives_identical_snapshots(make):
     snaps = []
     for _ in range(2):

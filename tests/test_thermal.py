@@ -98,7 +98,9 @@ def test_contact_temperature_and_erf_profile():
     assert profile_err < 0.02
 
 
-@pytest.mark.parametrize("half_range, from_t", [(0.25, 0.0), (0.0, 100.0)],
+# narrow_range slow (24 s): the pure substance's front keeps the Neumann solution in the suite
+@pytest.mark.parametrize("half_range, from_t", [pytest.param(0.25, 0.0, marks=pytest.mark.slow),
+                                                (0.0, 100.0)],
                          ids=["narrow_range", "pure_substance"])
 def test_neumann_solidification_front(half_range, from_t):
     """Freezing against a chill: front s(t) = 2 lambda sqrt(alpha_s t) of the two-phase Neumann
@@ -132,6 +134,9 @@ def test_neumann_solidification_front(half_range, from_t):
     assert np.all(last["fs"][behind] == 1.0) and np.all(last["t_solid"][behind] > 0)
 
 
+# slow (20-38 s): the interface coefficient's effect stays checked by
+# test_the_interface_coefficient_defaults_by_mould_material (perfect against coated-die contact)
+@pytest.mark.slow
 def test_interface_htc_cooling_rate():
     """A slab on a chill through h_c (Biot 0.2): the mean temperature decays at the rate
     zeta_1^2 alpha / L^2 with zeta tan zeta = Bi (Carslaw & Jaeger sect. 3.11)."""
@@ -222,6 +227,9 @@ def test_the_mould_on_its_own_cadence_gives_the_heat_flow_of_every_pass():
 
 
 # ------------------------------------------------------------------ freezing
+# slow (25-50 s): freezing melt that stops is also what the misrun tests (test_defects_run.py)
+# and the feeding runs (test_feeding.py) rest on, with their enthalpy balances
+@pytest.mark.slow
 def test_melt_freezes_on_cold_plate_and_stops():
     """Frozen particles never move; the melt stops where it froze, short of where the same melt
     spreads without heat transfer."""
@@ -277,7 +285,9 @@ def test_convection_exterior_loses_h_area_dT():
     assert abs(bal["imbalance_J"]) < 1e-6 * abs(expected) + 1e-9 * abs(bal["initial_J"])
 
 
-@pytest.mark.parametrize("moving", [False, True], ids=["tank_at_rest", "dam_break"])
+# dam_break slow (16 s): the tank at rest keeps the switch to the heat-only stage in the suite
+@pytest.mark.parametrize("moving", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["tank_at_rest", "dam_break"])
 def test_heat_only_stage_starts_when_the_melt_rests(moving):
     """A tank at rest switches to heat-only after rest_time; a collapsing column does not."""
     from physics_cases import dambreak_2d, tank_2d

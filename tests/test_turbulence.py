@@ -82,6 +82,9 @@ def test_the_eddy_viscosity_takes_its_share_of_the_time_step():
     assert sim.fields.clock.dt[None] == pytest.approx(want, rel=2e-3)
 
 
+# slow (15-27 s): a full shipped run for one number of run.json; the eddy-viscosity limit on
+# the time step stays checked above
+@pytest.mark.slow
 def test_run_json_viscosity_ratio_of_the_shipped_dam_break(tmp_path):
     """numerics.viscosity_ratio counts the eddy viscosity over water's own: a dam break at the
     defaults (no artificial viscosity) stays far under the target mean of 20 the artificial
