@@ -298,6 +298,10 @@ def test_shipped_example_is_what_the_command_writes(tmp_path):
     shutil.copy(MOULDS / "bearing_block.stl", tmp_path / "bearing_block.stl")
     r = _cli("case", "bearing_block.stl", "--out", "bearing_block.toml", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
+    # every length it prints is in mm (the landing point once came in m)
+    import re
+    assert re.search(r"landing at \(-?[\d.]+, -?[\d.]+\) mm;", r.stdout), r.stdout
+    assert not re.search(r"\d m[;,)]", r.stdout), r.stdout
     made = tomllib.loads((tmp_path / "bearing_block.toml").read_text())
     shipped = tomllib.loads((MOULDS / "bearing_block.toml").read_text())
     assert made == shipped
