@@ -60,7 +60,7 @@ class Progress:
             parts.append(f"filled {100 * self.fill:.0f} %")
         if self.solid is not None and self.solid > 0:
             parts.append(f"{100 * self.solid:.0f} % solid")
-        if self.stage == "heat" and self.solidifies:
+        if self.stage == "heat" and self.solidifies and (self.solid or 0.0) < 0.995:
             left = remaining_wall_s(self._heat_frames)
             if left is not None:
                 parts.append(f"about {_duration(left)} left")
