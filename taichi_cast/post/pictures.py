@@ -178,7 +178,10 @@ class VideoWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = iio.get_writer(str(self.path), fps=fps, codec="libx264",
                                       pixelformat="yuv420p", quality=None, macro_block_size=2,
-                                      output_params=["-crf", "23", "-preset", "veryfast"])
+                                      output_params=["-crf", "23", "-preset", "veryfast"],
+                                      # ffmpeg's own notices ("not enough frames to estimate
+                                      # rate" for a short video) are not the user's concern
+                                      ffmpeg_log_level="error")
         self.frames = 0
 
     def add(self, img: np.ndarray):
