@@ -192,6 +192,10 @@ def summary_line(report: dict) -> str:
         c = ", ".join(f"{v * 1e3:.0f}" for v in h["largest_porosity_at_m"])
         words[0] += (f", {h['porosity_regions']} cavit{'y' if h['porosity_regions'] == 1 else 'ies'}"
                      f", the largest {h[f'largest_porosity_{unit}']:.3g} {unit} at ({c}) mm")
+    pockets = (report.get("pockets_below_resolution") or {}).get("count", 0)
+    if pockets:
+        words[0] += (f" ({pockets} pocket{'s' if pockets > 1 else ''} smaller than 2 spacings "
+                     f"across counted as dispersed)")
     if h["pipe_depth_mm"] is not None:
         words.append(f"pipe {h[f'pipe_{unit}']:.3g} {unit}, {h['pipe_depth_mm']:.3g} mm deep")
     else:
