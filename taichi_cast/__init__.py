@@ -3,13 +3,7 @@
 Importing the package never initialises Taichi; `Simulation(case, arch=...)` does (through
 `taichi_cast.runtime`), so scripts choose the backend.
 """
-from importlib.metadata import PackageNotFoundError as _NotInstalled, version as _version
-
-try:
-    # pyproject.toml's version is the one source; run.json and `taichi-cast --version` read this
-    __version__ = _version("taichi_cast")
-except _NotInstalled:           # a source tree on sys.path that pip never installed
-    __version__ = "0+unknown"
+from .version import __version__
 
 from .case import Case, case_from_dict, load_case, quick_case  # noqa: E402
 from .errors import CaseError, InstabilityError, ResourceError, TaichiCastError  # noqa: E402

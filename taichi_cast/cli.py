@@ -92,7 +92,7 @@ def _size_arg(p):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .version import __version__
 
     p = argparse.ArgumentParser(prog="taichi-cast",
                                 description="SPH simulation of casting: mould filling on Taichi.")
@@ -338,7 +338,7 @@ def cmd_mould(args) -> int:
     s = sample(spec, Path.cwd(), dim, spacing, args.wall_layers, use_cache=not args.no_cache,
                log=None if args.json else (lambda msg: print(msg, file=sys.stderr)))
     facts = s.facts()
-    from .setup.resolve import BYTES_PER_PARTICLE
+    from .memory import BYTES_PER_PARTICLE
     n = facts["cavity_particles"] + facts["wall_particles"]
     facts["memory_estimate_bytes"] = int(n * BYTES_PER_PARTICLE)
     facts["seconds"] = time.perf_counter() - t0

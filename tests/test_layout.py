@@ -64,7 +64,9 @@ def test_earlier_stages_import_no_later_one():
                       "taichi_cast.reports", "taichi_cast.cli", "taichi_cast.viewer")
     rules = {"taichi_cast.case": after_analysis + ("taichi_cast.analysis", "taichi_cast.setup",
                                                    "taichi_cast.solver"),
-             "taichi_cast.setup": after_analysis + ("taichi_cast.analysis",),
+             # the set-up reads no solver: what both need (the memory formula) is on the ground
+             # floor (taichi_cast/memory.py)
+             "taichi_cast.setup": after_analysis + ("taichi_cast.analysis", "taichi_cast.solver"),
              "taichi_cast.analysis": after_analysis + ("taichi_cast.solver",)}
     bad = {}
     for name, path in MODULES.items():
@@ -114,3 +116,25 @@ def test_no_module_over_650_lines():
     long = {name: n for name, p in MODULES.items()
             if (n := len(p.read_text(encoding="utf-8").splitlines())) > 650}
     assert not long, f"split these modules by responsibility: {long}"
+
+
+def test_no_module_reaches_up_into_the_package_root():
+    """The package's __init__ re-exports the upper layers (Simulation, run_case, sweep); a module
+    taking a name from it (once: the runner's version) has an arrow up. Submodules of the root
+    (runtime, errors, kinds, version, memory: the ground floor) are fine. The version lives on
+    the ground floor, taichi_cast/version.py."""
+    bad = {}
+    for name, path in MODULES.items():
+        if name == "taichi_cast":
+            continue
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.level and not node.module:
+                base = package.split(".")
+                if base[:len(base) - node.level + 1] == ["taichi_cast"]:
+                    names = [a.name for a in node.names
+                             if not (PACKAGE / f"{a.name}.py").exists()
+                             and not (PACKAGE / a.name / "__init__.py").exists()]
+                    if names:
+                        bad[name] = names
+    assert not bad, bad

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..case import Case, dump_case
 from ..case.models import INTERFACE_TABLES
 from ..errors import InstabilityError, RunInterrupted, TaichiCastError

@@ -13,6 +13,7 @@ import numpy as np
 from ..case import Case
 from ..case.models import INTERFACE_TABLES
 from ..errors import CaseError, ResourceError
+from ..memory import BYTES_PER_PARTICLE, neighbour_grid_bytes
 from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc,
                               material_law)
 from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy, w_numpy
@@ -21,7 +22,6 @@ from .inflow import plan_inlet
 
 XI_3D = 4.963          # Cleary's viscosity scaling coefficient, eq. (17)
 VARIABLE_H_CAP = 1.2   # variable h is capped at 1.2 h0; the grid is sized for that support
-BYTES_PER_PARTICLE = 374  # 3D: props 20 + state 92 (x in f64, strain) + record 20 (each twice, for sorting) + work 100 + grid 8
 MAX_CELLS = 200_000_000
 GAMMA = 7.0            # Tait exponent for liquid metal and water, eq. (21)
 KD_PACKING = 0.64      # Krieger-Dougherty maximum packing fraction
@@ -418,8 +418,7 @@ def estimate(case: Case, sampled=None) -> dict:
     cells = 1
     for a, b in zip(lo, hi):
         cells *= int(math.ceil((b - a + 2 * margin) / res.cell_size))
-    from ..solver.neighbours import NeighbourGrid
-    mem = (n_fluid + n_wall) * BYTES_PER_PARTICLE + NeighbourGrid.memory_bytes(cells, n_fluid + n_wall)
+    mem = (n_fluid + n_wall) * BYTES_PER_PARTICLE + neighbour_grid_bytes(cells, n_fluid + n_wall)
     return {"particles_fluid": n_fluid, "particles_wall": n_wall, "cells": cells,
             "memory_bytes": int(mem)}
 

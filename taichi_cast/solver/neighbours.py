@@ -41,6 +41,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from ..memory import neighbour_grid_bytes
+
 SCAN_BLOCK = 1024
 
 
@@ -92,7 +94,7 @@ class NeighbourGrid:
 
     @staticmethod
     def memory_bytes(num_cells: int, capacity: int, dim: int = 3) -> int:
-        return 4 * (8 * num_cells + (3 + dim) * capacity)
+        return neighbour_grid_bytes(num_cells, capacity, dim)
 
     # ---------------------------------------------------------------- binning
     @ti.func
