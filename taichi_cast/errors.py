@@ -6,6 +6,9 @@ exits with code 2 instead of showing a traceback.
 """
 
 
+from pathlib import Path
+
+
 class TaichiCastError(Exception):
     """An error the user can act on; `str(err)` is the whole explanation."""
 
@@ -31,3 +34,15 @@ class RunInterrupted(TaichiCastError):
     def __init__(self, message: str, signum: int):
         super().__init__(message)
         self.exit_code = 128 + signum
+
+
+def require_file(path, named: str, if_folder: str, if_missing: str, error=None) -> Path:
+    """`path` as a Path when it is an existing file; else `error` (CaseError by default) saying
+    that `named` is a folder (with `if_folder`, the fix) or does not exist (with `if_missing`)."""
+    error = error or CaseError
+    p = Path(path)
+    if p.is_dir():
+        raise error(f"{named} is a folder, not a file: {if_folder}.")
+    if not p.is_file():
+        raise error(f"{named} does not exist: {if_missing}.")
+    return p

@@ -8,7 +8,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from ..errors import CaseError
+from ..errors import CaseError, require_file
 from .models import Case
 
 if sys.version_info >= (3, 11):
@@ -148,13 +148,10 @@ def case_from_dict(data: dict, source: str = "case") -> Case:
 def read_case_data(path: str | Path) -> dict:
     """The raw (unvalidated) data of a TOML case file, with clear errors for a missing file or
     bad syntax."""
-    p = Path(path)
-    if p.is_dir():
-        raise CaseError(f"case file '{p}' is a folder: give the path of a .toml case file (for "
-                        f"a run folder's case, its case.toml).")
-    if not p.is_file():
-        raise CaseError(f"case file '{p}' does not exist: give the path of a .toml case "
-                        f"(bundled ones are in moulds/).")
+    p = require_file(path, f"case file '{path}'",
+                     "give the path of a .toml case file (for a run folder's case, its "
+                     "case.resolved.toml)",
+                     "give the path of a .toml case (bundled ones are in moulds/)")
     try:
         return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:

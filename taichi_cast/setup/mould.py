@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CaseError
+from ..errors import CaseError, require_file
 from .lattice import exposed_faces
 
 UNITS = {"m": 1.0, "mm": 1e-3, "in": 0.0254}
@@ -114,11 +114,8 @@ def load_mesh(path, units="m", scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0
     # a path from the command line is relative to the current folder (a case's own are resolved
     # against the case file before they come here)
     where = "" if p.is_absolute() else f" (a relative path is read from {Path.cwd()})"
-    if p.is_dir():
-        raise MouldError(f"STL '{p}' is a folder, not a file: give the path of the STL file "
-                         f"inside it{where}.")
-    if not p.is_file():
-        raise MouldError(f"STL '{p}' does not exist: give the path of an STL file{where}.")
+    require_file(p, f"STL '{p}'", f"give the path of the STL file inside it{where}",
+                 f"give the path of an STL file{where}", MouldError)
     if p.stat().st_size == 0:
         raise MouldError(f"mould STL '{p}' is empty (0 bytes): export the part again from CAD.")
     try:
@@ -257,12 +254,10 @@ def sample(mould, case_dir: Path, dim: int, dx: float, layers: int, use_cache: b
     """Sample the case's STL mould (a `case.Mould` with `stl`) onto the lattice of spacing dx with
     `layers` wall layers."""
     path = (case_dir / mould.stl) if not Path(mould.stl).is_absolute() else Path(mould.stl)
-    if path.is_dir():
-        raise MouldError(f"mould.stl = '{mould.stl}' is a folder ({path}), not a file: give the "
-                         f"path of the STL file inside it, relative to the case file.")
-    if not path.is_file():
-        raise MouldError(f"mould.stl = '{mould.stl}' does not exist (looked for {path}): give "
-                         f"the path of an STL file, relative to the case file.")
+    shown = f"mould.stl = '{mould.stl}'" + ("" if str(path) == mould.stl else f" ({path})")
+    require_file(path, shown,
+                 "give the path of the STL file inside it, relative to the case file",
+                 "give the path of an STL file, relative to the case file", MouldError)
     data = path.read_bytes()
     params = {"v": CACHE_VERSION, "dim": dim, "dx": dx, "units": mould.units,
               "scale": mould.scale, "rotate": list(mould.rotate), "translate": list(mould.translate),
