@@ -145,8 +145,8 @@ def test_the_casting_outline_draws_the_parts_creases_and_silhouette(tmp_path):
     turns away from the camera; blended into the image along the projected edges."""
     import trimesh
 
-    from taichi_cast.post.outline import OUTLINE_COLOUR, casting_outline, draw_outline, project
-    from taichi_cast.post.render import Camera
+    from taichi_cast.post.outline import OUTLINE_COLOUR, casting_outline, draw_outline
+    from taichi_cast.post.render import Camera, project
     box = tmp_path / "box.stl"
     trimesh.creation.box(extents=(40.0, 30.0, 20.0)).export(box)
     case = {"dim": 3, "mould": {"stl": str(box), "units": "mm", "scale": 1.0,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .render import Camera
+from .render import Camera, project
 
 OUTLINE_CREASE_DEG = 30.0          # a crease sharper than this is drawn from every side
 OUTLINE_COLOUR = (205, 228, 255)   # a light blue-white: seen on the grey sand and the dark
@@ -66,19 +66,6 @@ def casting_outline(case: dict) -> CastingOutline | None:
     smooth = ~sharp
     return CastingOutline(creases=creases, smooth=v[edges[smooth]],
                           normals=normals[pairs[smooth]], centroids=centroids[pairs[smooth]])
-
-
-def project(points: np.ndarray, camera: Camera, width: int, height: int) -> tuple:
-    """Pixel coordinates (N, 2) and depth (N,) of points (N, 3) m, as the renderer projects."""
-    eye, r, u, f = camera.basis()
-    d = np.asarray(points, float) - eye
-    x, y, z = d @ r, d @ u, d @ f
-    if camera.ortho_height is not None:
-        scale = np.full(len(d), height / camera.ortho_height)
-    else:
-        focal = 0.5 * height / math.tan(math.radians(camera.fov_deg) / 2)
-        scale = focal / np.maximum(z, 1e-9)
-    return np.column_stack([0.5 * width + scale * x, 0.5 * height - scale * y]), z
 
 
 def draw_outline(img: np.ndarray, outline: CastingOutline, camera: Camera,

@@ -59,6 +59,25 @@ class Camera:
         u = np.cross(r, f)
         return eye, r, u, f
 
+    def focal(self, height: int) -> float:
+        """The image scale for a picture `height` pixels high: pixels per unit of lateral
+        offset over depth (perspective), or pixels per metre (orthographic)."""
+        if self.ortho_height is not None:
+            return height / self.ortho_height
+        return 0.5 * height / math.tan(math.radians(self.fov_deg) / 2)
+
+
+def project(points: np.ndarray, camera: Camera, width: int, height: int) -> tuple:
+    """Pixel coordinates (N, 2) and depth (N,) of points (N, 3) m, as the renderer's kernels
+    project them (Renderer._project), for drawing over a rendered picture."""
+    eye, r, u, f = camera.basis()
+    d = np.atleast_2d(np.asarray(points, float)) - eye
+    x, y, z = d @ r, d @ u, d @ f
+    scale = camera.focal(height)
+    if camera.ortho_height is None:
+        scale = scale / np.maximum(z, 1e-9)
+    return np.column_stack([0.5 * width + scale * x, 0.5 * height - scale * y]), z
+
 
 PRESETS = ("iso", "front", "side", "top")
 
@@ -323,10 +342,7 @@ class Renderer:
         if n > self.capacity:
             raise ValueError(f"{n} particles but the renderer holds {self.capacity}")
         eye, r, u, f = camera.basis()
-        if camera.ortho_height is not None:
-            focal, ortho = self.height / camera.ortho_height, 1
-        else:
-            focal, ortho = 0.5 * self.height / math.tan(math.radians(camera.fov_deg) / 2), 0
+        focal, ortho = camera.focal(self.height), int(camera.ortho_height is not None)
         vec = lambda a: ti.Vector(list(np.asarray(a, float)), dt=ti.f32)   # noqa: E731
         eye_v, r_v, u_v, f_v = vec(eye), vec(r), vec(u), vec(f)
         self._clear()

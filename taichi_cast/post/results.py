@@ -317,7 +317,7 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
     from PIL import Image, ImageDraw
 
     from .colours import colour_map, overlay, value_colours
-    from .render import Camera, Renderer
+    from .render import Camera, Renderer, project
     from .surface import SurfaceError, reconstruct
     run = RunFolder(run_dir)
     if not run.has_frames() or run.frame(-1, ("x",))["x"].shape[1] != 3:
@@ -372,11 +372,7 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
             tile = Image.fromarray(overlay(img, lines, scale, lut, label))
             if key == "t_solid" and last:
                 # the hot spot lies inside the casting: its projection, marked through the skin
-                eye, r, u, f = cam.basis()
-                d = np.asarray(last["centroid_m"], float) - eye
-                focal = 0.5 * th / np.tan(np.radians(cam.fov_deg) / 2)
-                sx = 0.5 * tw + focal * d.dot(r) / d.dot(f)
-                sy = 0.5 * th - focal * d.dot(u) / d.dot(f)
+                sx, sy = project(last["centroid_m"], cam, tw, th)[0][0]
                 draw = ImageDraw.Draw(tile)
                 arm = max(6, th // 30)
                 for dxy in ((arm, 0), (0, arm)):
