@@ -106,19 +106,7 @@ def result_maps(run_dir, picture=None) -> str:
             ax.text(0.5, 0.5, f"{label}:\nnot available in this run", ha="center", va="center",
                     transform=ax.transAxes)
         elif key == "niyama":
-            # 0 .. 3x the risk threshold, as on the porosity map: a scale set by the few largest
-            # values (80 and more where the gradient is steep) would paint the risk side red
-            ok = np.isfinite(v)
-            hi = min(float(np.nanpercentile(v[ok], 99)), 3.0 * NIYAMA_RISK)
-            sc = ax.scatter(px[ok] * mm, pz[ok] * mm, c=v[ok], s=size, cmap=cmap, vmin=0.0,
-                            vmax=max(hi, 1e-9), linewidths=0)
-            fig.colorbar(sc, ax=ax, label="Niyama ((K s)^0.5 / mm)", shrink=0.85, extend="max")
-            risk = ok & (v < NIYAMA_RISK)
-            if risk.any():
-                ax.scatter(px[risk] * mm, pz[risk] * mm, s=size * 0.3, marker="x", color="k",
-                           linewidths=0.3, label=f"Niyama < {NIYAMA_RISK:g}: "
-                                                 f"{100 * risk.sum() / ok.sum():.0f} % of the section")
-                ax.legend(loc="lower left", fontsize=8)
+            niyama_panel(ax, fig, px * mm, pz * mm, v, size, marker="o")
         else:
             sc = ax.scatter(px * mm, pz * mm, c=v, s=size, cmap=cmap, vmin=np.nanmin(v),
                             vmax=np.nanmax(v), linewidths=0)
@@ -139,6 +127,27 @@ def result_maps(run_dir, picture=None) -> str:
 # below this Niyama ((K s)^0.5 / mm) an A356 casting risks dispersed shrinkage porosity (the
 # customary threshold for aluminium alloys; Niyama et al. 1982 gave ~1 for steel)
 NIYAMA_RISK = 1.0
+
+
+def niyama_panel(ax, fig, px, pz, niyama, size, marker) -> bool:
+    """Niyama ((K s)^0.5 / mm) at the points (px, pz) mm on a scale of 0 .. 3x the risk
+    threshold (a scale set by the few largest values, 80 and more where the gradient is steep,
+    would paint the risk side red), Niyama < NIYAMA_RISK marked with its share of the points;
+    False where no point has a value (the melt not solid)."""
+    ok = np.isfinite(niyama)
+    if not ok.any():
+        return False
+    hi = min(float(np.nanpercentile(niyama[ok], 99)), 3.0 * NIYAMA_RISK)
+    sc = ax.scatter(px[ok], pz[ok], c=niyama[ok], s=size, cmap="RdYlGn", vmin=0.0,
+                    vmax=max(hi, 1e-9), linewidths=0, marker=marker)
+    fig.colorbar(sc, ax=ax, label="Niyama ((K s)^0.5 / mm)", shrink=0.85, extend="max")
+    risk = ok & (niyama < NIYAMA_RISK)
+    if risk.any():
+        ax.scatter(px[risk], pz[risk], s=size * 0.3, marker="x", color="k", linewidths=0.3,
+                   label=f"Niyama < {NIYAMA_RISK:g}: {100 * risk.sum() / ok.sum():.0f} % of "
+                         f"the section")
+        ax.legend(loc="lower left", fontsize=8)
+    return True
 
 
 def porosity_maps(run_dir, picture=None) -> str | None:
@@ -215,19 +224,7 @@ def porosity_panels(folder: RunFolder, ax_porosity, ax_niyama, fig, size=None) -
         ax.legend(loc="lower left", fontsize=8)
     ax.set_title("shrinkage porosity and pipe")
     ax = ax_niyama
-    ok = sel & np.isfinite(niyama)
-    if ok.any():
-        # 0 .. 3x the risk threshold: the risk's side of the scale stays readable
-        hi = min(float(np.nanpercentile(niyama[ok], 99)), 3.0 * NIYAMA_RISK)
-        sc = ax.scatter(x[ok, 0] * mm, x[ok, -1] * mm, c=niyama[ok], s=size, cmap="RdYlGn",
-                        vmin=0.0, vmax=max(hi, 1e-9), linewidths=0, marker="s")
-        fig.colorbar(sc, ax=ax, label="Niyama ((K s)^0.5 / mm)", shrink=0.85)
-        risk = ok & (niyama < NIYAMA_RISK)
-        if risk.any():
-            ax.scatter(x[risk, 0] * mm, x[risk, -1] * mm, s=size * 0.3, marker="x", color="k",
-                       linewidths=0.3, label=f"Niyama < {NIYAMA_RISK:g}: risk")
-            ax.legend(loc="lower left", fontsize=8)
-    else:
+    if not niyama_panel(ax, fig, x[sel, 0] * mm, x[sel, -1] * mm, niyama[sel], size, marker="s"):
         ax.text(0.5, 0.5, "Niyama: not available (melt not solid)", ha="center",
                 va="center", transform=ax.transAxes)
     ax.set_title(f"Niyama, < {NIYAMA_RISK:g} (K s)^0.5/mm marked")
