@@ -254,14 +254,18 @@ class Simulation(Reports):
             self.thermal.liquid_left == 0
 
     @property
-    def finished(self) -> bool:
+    def ends_when_solid(self) -> bool:
+        """The run ends when all melt is solid: process.until = "solidified", or a run to
+        end_time whose thermal.stop_when_solid stops it sooner."""
         until = self.case.process.until
-        if until == "filled":
+        return until == "solidified" or (until == "end_time"
+                                         and self.case.thermal.stop_when_solid)
+
+    @property
+    def finished(self) -> bool:
+        if self.case.process.until == "filled":
             return self.fill_time is not None
-        solid_done = self.all_solid and not self.pouring_active
-        if until == "solidified":
-            return solid_done
-        return self.case.thermal.stop_when_solid and solid_done
+        return self.ends_when_solid and self.all_solid and not self.pouring_active
 
     @property
     def pouring_active(self) -> bool:

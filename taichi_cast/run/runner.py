@@ -347,10 +347,8 @@ class RunRecorder:
             print(f"taichi-cast: warning: {w}", file=sys.stderr)
         if not self.quiet:
             from .progress import Progress
-            until = case.process.until
-            ends_solid = until == "solidified" or (until == "end_time" and case.thermal.enabled
-                                                   and case.thermal.stop_when_solid)
-            self._bar = Progress(solidifies=ends_solid, pour=sim.pour is not None)
+            self._bar = Progress(solidifies=sim.ends_when_solid and sim.thermal_active,
+                                 pour=sim.pour is not None)
         self._t0 = time.perf_counter()
         self._last_ckpt = {"t": sim.t, "wall": self._t0}
 
