@@ -164,6 +164,20 @@ def _part_with_a_narrow_top(path):
     plate.union(fin).export(path)
 
 
+def _water_poured_into(stl, name, *, end_time, spacing, centre, radius, velocity, **extra):
+    """A 2D case (the section y = 0 of the cavity STL, mm): water poured straight down from a
+    disc inlet until the cavity is full (95 %), the pour stopping when it is (the pourer)."""
+    return case_from_dict({
+        "schema": 1, "name": name, "dim": 2, "end_time": end_time,
+        "mould": {"stl": str(stl), "units": "mm", "role": "cavity",
+                  "section": {"normal": "y", "offset": 0.0}},
+        "sph": {"spacing": spacing},
+        "inlet": {"shape": "disc", "centre": centre, "normal": [0.0, -1.0], "radius": radius,
+                  "material": "water", "temperature": 20.0, "velocity": velocity,
+                  "stop": "filled"},
+        "process": {"until": "filled", "fill_threshold": 0.95}, **extra})
+
+
 def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_path):
     """The stream covers the part's whole opening (the fin's top): there is no cup, so the
     pourer's signal is the melt backing up into the stream (its pressure there above twice the
@@ -172,16 +186,9 @@ def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_pat
     part."""
     stl = tmp_path / "fin.stl"
     _part_with_a_narrow_top(stl)
-    case = case_from_dict({
-        "schema": 1, "name": "fin", "dim": 2, "end_time": 1.0,
-        "mould": {"stl": str(stl), "units": "mm", "role": "cavity",
-                  "section": {"normal": "y", "offset": 0.0}},
-        "sph": {"spacing": 0.001},
-        "inlet": {"shape": "disc", "centre": [0.020, 0.0285], "normal": [0.0, -1.0],
-                  "radius": 0.001, "material": "water", "temperature": 20.0, "velocity": 1.0,
-                  "stop": "filled"},
-        "process": {"until": "filled", "fill_threshold": 0.95}})
-    sim = Simulation(case, mould_cache=False)
+    sim = Simulation(_water_poured_into(stl, "fin", end_time=1.0, spacing=0.001,
+                                        centre=[0.020, 0.0285], radius=0.001, velocity=1.0),
+                     mould_cache=False)
     assert sim.fill.opening_cells == 0 and sim.fill.stream_cells == 3
     sim.run()
     fill = sim.fill_summary()
@@ -213,16 +220,10 @@ def test_the_pourer_keeps_a_choked_basin_full_until_the_casting_is(tmp_path):
     sloshes over the rim as the basin first brims, as it did before)."""
     stl = tmp_path / "choke.stl"
     _choked_cavity(stl)
-    case = case_from_dict({
-        "schema": 1, "name": "choke", "dim": 2, "end_time": 2.0,
-        "mould": {"stl": str(stl), "units": "mm", "role": "cavity",
-                  "section": {"normal": "y", "offset": 0.0}},
-        "sph": {"spacing": 0.002},
-        "inlet": {"shape": "disc", "centre": [0.012, 0.063], "normal": [0.0, -1.0],
-                  "radius": 0.004, "material": "water", "temperature": 20.0, "velocity": 0.5,
-                  "stop": "filled"},
-        "process": {"until": "filled", "fill_threshold": 0.95}, "output": {"fps": 50}})
-    sim = Simulation(case, mould_cache=False)
+    sim = Simulation(_water_poured_into(stl, "choke", end_time=2.0, spacing=0.002,
+                                        centre=[0.012, 0.063], radius=0.004, velocity=0.5,
+                                        output={"fps": 50}),
+                     mould_cache=False)
     assert sim.fill.opening_cells > 0                 # a cup: the stream covers part of it
     sim.run()
     fill = sim.fill_summary()

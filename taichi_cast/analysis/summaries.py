@@ -109,7 +109,8 @@ def fill_summary(*, fill_fraction: float, fill_time: float | None, fill_reason: 
     pourer = pourer or {}
     # without a pour or a shot the melt is where the case put it (a released block): a fill
     # fraction and fill time are kept for the record but mean nothing and are not shown
-    out = {"applies": plan is not None, "fill_fraction": fill_fraction, "fill_fraction_by_mass": fill_fraction,
+    out = {"applies": plan is not None,
+           "fill_fraction": fill_fraction, "fill_fraction_by_mass": fill_fraction,
            "fill_fraction_by_volume": by_volume, "fill_time_s": fill_time,
            "filled": fill_time is not None, "filled_by": fill_reason,
            "ended_by": pour_ended_by(fill_time=fill_time, fill_reason=fill_reason, plan=plan,
