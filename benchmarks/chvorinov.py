@@ -64,7 +64,8 @@ def solidification_time(side: float, dx: float, props: str, out: Path, htc="500.
                        capture_output=True, text=True)
     if r.returncode:
         raise RuntimeError(r.stderr)
-    m = json.loads((out / case.stem / "run.json").read_text())
+    from taichi_cast.post.folder import RunFolder
+    m = RunFolder(out / case.stem).manifest()
     sol = m["solidification"]
     return {"side_m": side, "modulus_m": side / 4.0,
             "t_solid_s": sol["time_to_full_solidification_s"], "wall_s": time.perf_counter() - t0,

@@ -45,7 +45,7 @@ def melt_heat(out: Path) -> float:
     from taichi_cast.case.materials import enthalpy, material_law
     from taichi_cast.kinds import WALL
     from taichi_cast.post.folder import RunFolder
-    case = load_case(out / "case.resolved.toml")
+    case = load_case(RunFolder(out).resolved_case_path)
     tables = case.thermal.properties == "tables"
     # the melts' laws in the solver's material order (setup/resolve.resolve_materials)
     laws = [material_law(m, tables) for m in case.fluid_materials()]
@@ -68,8 +68,8 @@ def melt_heat(out: Path) -> float:
 
 
 def measure(out: Path) -> dict:
-    summary = json.loads((out / "summary.json").read_text())
-    info = json.loads((out / "run.json").read_text())
+    from taichi_cast.post.folder import RunFolder
+    summary, info = RunFolder(out).summary(), RunFolder(out).manifest()
     sol = info["solidification"]
     enth = sol["enthalpy"]
     feeding = info.get("feeding") or {}

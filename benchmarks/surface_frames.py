@@ -52,6 +52,7 @@ def frame_of(case_name: str, out: Path) -> tuple[dict, dict]:
 def measure(case: dict, snap: dict, size=(1280, 720), frames: int = 3) -> dict:
     from taichi_cast.kinds import MELT_KINDS
     from taichi_cast.post.colours import CMAPS, colour_map
+    from taichi_cast.post.folder import ResolvedNumbers
     from taichi_cast.post.pictures import render_snapshot
     from taichi_cast.post.render import Renderer, camera_preset, lift
     pts = lift(snap["x"])
@@ -60,7 +61,7 @@ def measure(case: dict, snap: dict, size=(1280, 720), frames: int = 3) -> dict:
     lut = colour_map(CMAPS["temperature"])
     scale = (float(np.min(snap["T"])), float(np.max(snap["T"])) + 1.0)
     ren = Renderer(size[0], size[1], len(pts))
-    dx = float(case["sph"]["spacing"])
+    dx = ResolvedNumbers.of(case).spacing
     out = {"melt": int(np.isin(snap["kind"], MELT_KINDS).sum()), "all": len(pts)}
     for style in ("particles", "surface"):
         args = (ren, snap, "temperature", scale, lut, cam, 0.5 * dx)

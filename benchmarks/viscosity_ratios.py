@@ -26,6 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from taichi_cast.case import load_case  # noqa: E402
+from taichi_cast.post.folder import RunFolder  # noqa: E402
 from taichi_cast.setup.resolve import prepare, resolve  # noqa: E402
 
 OLD = ["sph.artificial_viscosity=0.02", "sph.turbulence=none"]
@@ -39,7 +40,7 @@ def run(case_path: Path, out: Path, end_time: float, sets: list[str]) -> tuple[d
     start = time.perf_counter()
     subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - start
-    info = json.loads((out / "run.json").read_text())
+    info = RunFolder(out).manifest()
     return info["numerics"]["viscosity_ratio"], info["status"], wall
 
 

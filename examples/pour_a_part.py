@@ -48,7 +48,7 @@ def main(argv=None):
           f"{run['simulated_time']:.3g} s simulated in {run['wall_s']:.0f} s")
     solid = run["solidification"].get("time_to_full_solidification_s")
     if solid is not None:
-        print(f"all solid at {solid:.4g} s; the maps: {out / 'result_maps.png'}")
+        print(f"all solid at {solid:.4g} s; the maps: {tc.RunFolder(out).result_maps_picture}")
     return run
 
 

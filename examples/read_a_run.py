@@ -45,7 +45,7 @@ def main(argv=None):
     x, T = last["x"][melt], last["T"][melt]
     # the particles within one spacing of the casting's mid height (and, in 3D, of its mid
     # plane y = centre), left to right
-    dx = float(run.resolved_case()["sph"]["spacing"])
+    dx = run.numbers().spacing
     centre = 0.5 * (x.min(axis=0) + x.max(axis=0))
     mid = centre[-1]
     band = np.abs(x[:, -1] - mid) < dx

@@ -64,9 +64,9 @@ def run_bench(particles: int = 100_000, steps: int = 100, warmup: int = 20,
     sim.fields.clock.t[None]
     elapsed = time.perf_counter() - t0
     flow_dt = (sim.t - t_sim0) / steps
-    sim.check_health()
+    sim.reports.check_health()
     counts = sim.neighbour_counts()
-    kind = sim.props.kind.to_numpy()
+    kind = sim.fields.props.kind.to_numpy()
     nbr_fluid = float(np.mean(counts[kind == FLUID]))
     s_per_step = elapsed / steps
     fluid_ps = sim.n_fluid / s_per_step
@@ -110,11 +110,11 @@ def _bench_heat(sim, steps: int, s_per_flow_step: float, flow_dt: float) -> dict
     sim.fields.clock.t[None]
     heat_s = (time.perf_counter() - t0) / steps
     heat_dt = (sim.t - t_sim0) / steps
-    sim.check_health()
+    sim.reports.check_health()
     return {
-        "heat_every": sim.heat_every,
+        "heat_every": sim.res.heat_every,
         "conduction_pass_s": conduct_s,
-        "conduction_share_of_flow_step": conduct_s / sim.heat_every / s_per_flow_step,
+        "conduction_share_of_flow_step": conduct_s / sim.res.heat_every / s_per_flow_step,
         "flow_dt_s": flow_dt,
         "heat_only_s_per_step": heat_s,
         "heat_only_dt_s": heat_dt,

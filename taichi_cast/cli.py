@@ -34,10 +34,11 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def _parent(*adders) -> argparse.ArgumentParser:
-    """A parent parser (argparse parents=) holding options that several commands share."""
-    p = argparse.ArgumentParser(add_help=False)
-    for add in adders:
+def _command(sub, name: str, help: str, *shared) -> argparse.ArgumentParser:
+    """The sub-parser of command `name`, first with the options it shares with other commands
+    (the _*_arg functions below, in the order given)."""
+    p = sub.add_parser(name, help=help)
+    for add in shared:
         add(p)
     return p
 
@@ -91,158 +92,19 @@ def _size_arg(p):
                    help="WIDTHxHEIGHT in pixels, even numbers (video frames or the window)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .version import __version__
-
-    p = argparse.ArgumentParser(prog="taichi-cast",
-                                description="SPH simulation of casting: mould filling on Taichi.")
-    p.add_argument("--version", action="version", version=f"taichi-cast {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
-    case, arch, quick, out = (_parent(_case_arg), _parent(_arch_arg), _parent(_quick_arg),
-                              _parent(_out_arg))
-    quiet, no_render, no_cache = _parent(_quiet_arg), _parent(_no_render_arg), _parent(_no_cache_arg)
-    as_json, size = _parent(_json_arg), _parent(_size_arg)
-
-    r = sub.add_parser("run", help="simulate a case file and write frames + run.json",
-                       parents=[case, out, arch, quick, quiet, no_render, no_cache])
-    r.add_argument("--end-time", type=_positive_float, default=None, help="simulated seconds")
-    r.add_argument("--overwrite", action="store_true",
+def _add_run(sub, name):
+    p = _command(sub, name, "simulate a case file and write frames + run.json",
+                 _case_arg, _out_arg, _arch_arg, _quick_arg, _quiet_arg, _no_render_arg,
+                 _no_cache_arg)
+    p.add_argument("--end-time", type=_positive_float, default=None, help="simulated seconds")
+    p.add_argument("--overwrite", action="store_true",
                    help="replace the run already in --out (it is refused otherwise)")
-    r.add_argument("--profile", action="store_true",
+    p.add_argument("--profile", action="store_true",
                    help="time every kernel (Taichi's kernel profiler; slows the run a little): "
                         "the table goes into run.json 'profile' and the top kernels are printed")
-    r.add_argument("--resume", action="store_true",
+    p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its newest valid checkpoint (same case "
                         "and options)")
-
-    m = sub.add_parser("mould", help="check an STL mould and sample it into particles",
-                       parents=[no_cache, as_json])
-    m.add_argument("stl", help="STL file (ASCII or binary)")
-    m.add_argument("--units", choices=("m", "mm", "in"), default="m")
-    m.add_argument("--spacing", type=_positive_float, default=None,
-                   help="particle spacing dx in m (default: about 50,000 cavity particles)")
-    m.add_argument("--role", choices=("cavity", "mould"), default="cavity",
-                   help="the STL is the casting (cavity) or the mould body")
-    m.add_argument("--wall-layers", type=_positive_int, default=3)
-    m.add_argument("--seed", default=None, help="role mould: x,y,z of a point in the cavity (m)")
-    m.add_argument("--section", default=None,
-                   help="2D: the cutting plane as AXIS=OFFSET, e.g. y=0.0 (m)")
-    m.add_argument("--repair", action="store_true", help="fill holes with trimesh")
-    m.add_argument("--preview", default=None, metavar="PNG", help="write a picture of the sample")
-
-    c = sub.add_parser("case", help="write a ready case file for a part's STL: spacing, gating "
-                                     "(generated where the part has none), pour and mould",
-                       parents=[as_json])
-    c.add_argument("stl", help="the part (the casting) as an STL file; it is never changed")
-    c.add_argument("--out", required=True, metavar="CASE.toml", help="case file to write")
-    c.add_argument("--units", choices=("m", "mm", "in"), default="mm",
-                   help="units of the STL (default mm, as CAD exports)")
-    c.add_argument("--process", choices=("gravity", "die"), default="gravity",
-                   help="gravity pour (basin + sprue) or pressure die casting (biscuit + gate)")
-    c.add_argument("--melt", default="a356", help="melt preset (a356, wcb_steel, grey_iron)")
-    c.add_argument("--pour-temperature", type=float, default=None, metavar="C",
-                   help="deg C (default: liquidus + 100 gravity, + 65 die)")
-    c.add_argument("--mould", choices=("silica_sand", "h13_steel"), default=None,
-                   help="mould material (default silica_sand for gravity, h13_steel for die)")
-    c.add_argument("--mould-temperature", type=float, default=None, metavar="C",
-                   help="deg C (default 25 sand, 300 gravity die, 200 pressure die)")
-    size_group = c.add_mutually_exclusive_group()
-    size_group.add_argument("--particles", type=_positive_int, default=None, metavar="N",
-                            help="particles in the part: sets the spacing (default 8,000)")
-    size_group.add_argument("--spacing", type=_positive_float, default=None, metavar="M",
-                            help="particle spacing dx, m")
-    c.add_argument("--gate", default=None, metavar="X,Y,Z",
-                   help="where the generated gating lands on the part (m; its column x, y)")
-    c.add_argument("--gating", choices=("auto", "generated", "part"), default="auto",
-                   help="auto: the part's own top opening if the stream fits it, else "
-                        "generated; generated: always add a basin and sprue (biscuit and gate); "
-                        "part: pour into the part's top opening")
-    c.add_argument("--fill-time", type=_positive_float, default=None, metavar="S",
-                   help="seconds to fill (default: t = 1.8 sqrt(mass) gravity, NADCA for die)")
-
-    v = sub.add_parser("render", help="render the saved frames of a run to MP4 and PNGs",
-                       parents=[arch, size])
-    v.add_argument("outdir", help="a run's output folder (with frames/, run.json)")
-    v.add_argument("--color-by", choices=("temperature", "fill", "solid_fraction", "speed"),
-                   default=None, action="append", dest="modes",
-                   help="colour mode (repeatable: one video each)")
-    v.add_argument("--camera", choices=("iso", "front", "side", "top"), default="iso",
-                   help="camera preset from the run's bounding box (2D runs: front)")
-    v.add_argument("--fps", type=_positive_float, default=30.0, help="video frames per second")
-    pngs = v.add_mutually_exclusive_group()
-    pngs.add_argument("--png", choices=("key", "all", "none"), default="key",
-                      help="PNGs in OUTDIR/png_<mode>/: key (default) the end of the fill, "
-                           "mid-solidification and the last frame (end_of_fill.png, ...); all "
-                           "every frame; none")
-    pngs.add_argument("--no-png", action="store_true", help="only the MP4 (--png none)")
-    v.add_argument("--style", choices=("auto", "particles", "surface"), default=None,
-                   help="the melt as particles or as its reconstructed surface (default: the "
-                        "run's [render] style, 'auto': the surface in 3D where it costs at most "
-                        "0.5 s per frame)")
-    v.add_argument("--paraview", action="store_true",
-                   help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
-    v.add_argument("--surface-mesh", action="store_true",
-                   help="also every frame's melt surface as a mesh (3D runs): "
-                        "OUTDIR/surface/melt_NNNNN.vtk and melt.pvd for ParaView")
-    v.add_argument("--surface-format", choices=("vtk", "obj", "ply"), default="vtk",
-                   help="format of --surface-mesh: vtk (ParaView, with T, fs, fill time, "
-                        "t_solid), ply (Blender, with the values), obj (geometry)")
-    v.add_argument("--no-video", action="store_true",
-                   help="no MP4/PNG (with --paraview or --surface-mesh)")
-
-    g = sub.add_parser("view", help="run a case live in a window (Taichi GGUI): play, orbit, "
-                                    "colour modes, clip plane, what-if sliders",
-                       parents=[case, out, arch, quick, size])
-    g.add_argument("--offscreen", action="store_true",
-                   help="no window: render --frames redraws off-screen (needs Vulkan, no display)")
-    g.add_argument("--frames", type=_positive_int, default=None,
-                   help="stop after this many redraws (with --offscreen: default 3)")
-    g.add_argument("--play", action="store_true", help="start playing at once")
-    g.add_argument("--screenshot", default=None, metavar="PNG",
-                   help="save the last window picture (panel included) to this file")
-
-    w = sub.add_parser("sweep", help="what-if: run a case with several parameter values and "
-                                     "compare (table + montage)",
-                       parents=[case, out, arch, quick, quiet, no_render])
-    w.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
-                   help="a case key or what-if name (melt.temperature, pour.velocity, "
-                        "pour.mass_flow_rate, pour.head, shot.speed) and its values; KEY=A:B:N "
-                        "gives N values from A to B; repeat for a grid of every combination")
-    w.add_argument("--zip", action="store_true",
-                   help="pair the --vary lists value by value instead of every combination")
-    w.add_argument("--variants", default=None, metavar="CSV",
-                   help="a list of variants instead: a CSV with a header of keys, a row each")
-    w.add_argument("--jobs", type=_positive_int, default=None,
-                   help="variants at once on this machine (default: one per core)")
-    w.add_argument("--threads", type=_positive_int, default=None,
-                   help="CPU threads per variant (default cores / jobs; on Dask all the "
-                        "worker's)")
-    w.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="run the variants on this Dask cluster instead of locally (workers need "
-                        "taichi_cast installed and the same paths for the case's STL and --out)")
-    w.add_argument("--variant-timeout", type=_positive_float, default=None, metavar="S",
-                   help="mark a variant failed after this many seconds")
-    w.add_argument("--rerun", action="store_true",
-                   help="run every variant again, even those already completed in --out")
-    w.add_argument("--no-montage", action="store_true", help="no montage picture and video")
-
-    b = sub.add_parser("bench", help="particle-steps per second on a standard 3D dam break",
-                       parents=[arch, as_json])
-    b.add_argument("--particles", type=_positive_int, default=None,
-                   help="fluid particles (default 100,000; 200,000 with --render)")
-    b.add_argument("--steps", type=_positive_int, default=100, help="timed steps")
-    b.add_argument("--warmup", type=int, default=20, help="untimed steps after the first")
-    b.add_argument("--support-ratio", type=_positive_float, default=None,
-                   help="support radius in units of dx (default 2 x smoothing_ratio = 2.6)")
-    b.add_argument("--thermal", action="store_true",
-                   help="A356 in an H13 die: time the conduction pass and the heat-only stage too")
-    b.add_argument("--render", action="store_true",
-                   help="time the renderer instead: ms per 1280x720 frame at --particles "
-                        "(default 200,000 for this)")
-    b.add_argument("--style", choices=("particles", "surface"), default="particles",
-                   help="with --render: draw spheres, or reconstruct the surface each frame "
-                        "and draw it (reconstruction and drawing timed apart)")
-    return p
 
 
 def cmd_run(args) -> int:
@@ -302,6 +164,23 @@ def cmd_run(args) -> int:
                 ("checkpoints", "checkpoints"), ("other", "other")) if size.get(key, 0))
             + " MB)")
     return 0
+
+
+def _add_mould(sub, name):
+    p = _command(sub, name, "check an STL mould and sample it into particles",
+                 _no_cache_arg, _json_arg)
+    p.add_argument("stl", help="STL file (ASCII or binary)")
+    p.add_argument("--units", choices=("m", "mm", "in"), default="m")
+    p.add_argument("--spacing", type=_positive_float, default=None,
+                   help="particle spacing dx in m (default: about 50,000 cavity particles)")
+    p.add_argument("--role", choices=("cavity", "mould"), default="cavity",
+                   help="the STL is the casting (cavity) or the mould body")
+    p.add_argument("--wall-layers", type=_positive_int, default=3)
+    p.add_argument("--seed", default=None, help="role mould: x,y,z of a point in the cavity (m)")
+    p.add_argument("--section", default=None,
+                   help="2D: the cutting plane as AXIS=OFFSET, e.g. y=0.0 (m)")
+    p.add_argument("--repair", action="store_true", help="fill holes with trimesh")
+    p.add_argument("--preview", default=None, metavar="PNG", help="write a picture of the sample")
 
 
 def cmd_mould(args) -> int:
@@ -371,6 +250,38 @@ def cmd_mould(args) -> int:
     if args.preview:
         print(f"  preview: {args.preview}")
     return 0
+
+
+def _add_case(sub, name):
+    p = _command(sub, name, "write a ready case file for a part's STL: spacing, gating "
+                            "(generated where the part has none), pour and mould",
+                 _json_arg)
+    p.add_argument("stl", help="the part (the casting) as an STL file; it is never changed")
+    p.add_argument("--out", required=True, metavar="CASE.toml", help="case file to write")
+    p.add_argument("--units", choices=("m", "mm", "in"), default="mm",
+                   help="units of the STL (default mm, as CAD exports)")
+    p.add_argument("--process", choices=("gravity", "die"), default="gravity",
+                   help="gravity pour (basin + sprue) or pressure die casting (biscuit + gate)")
+    p.add_argument("--melt", default="a356", help="melt preset (a356, wcb_steel, grey_iron)")
+    p.add_argument("--pour-temperature", type=float, default=None, metavar="C",
+                   help="deg C (default: liquidus + 100 gravity, + 65 die)")
+    p.add_argument("--mould", choices=("silica_sand", "h13_steel"), default=None,
+                   help="mould material (default silica_sand for gravity, h13_steel for die)")
+    p.add_argument("--mould-temperature", type=float, default=None, metavar="C",
+                   help="deg C (default 25 sand, 300 gravity die, 200 pressure die)")
+    size_group = p.add_mutually_exclusive_group()
+    size_group.add_argument("--particles", type=_positive_int, default=None, metavar="N",
+                            help="particles in the part: sets the spacing (default 8,000)")
+    size_group.add_argument("--spacing", type=_positive_float, default=None, metavar="M",
+                            help="particle spacing dx, m")
+    p.add_argument("--gate", default=None, metavar="X,Y,Z",
+                   help="where the generated gating lands on the part (m; its column x, y)")
+    p.add_argument("--gating", choices=("auto", "generated", "part"), default="auto",
+                   help="auto: the part's own top opening if the stream fits it, else "
+                        "generated; generated: always add a basin and sprue (biscuit and gate); "
+                        "part: pour into the part's top opening")
+    p.add_argument("--fill-time", type=_positive_float, default=None, metavar="S",
+                   help="seconds to fill (default: t = 1.8 sqrt(mass) gravity, NADCA for die)")
 
 
 def cmd_case(args) -> int:
@@ -445,6 +356,19 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _add_view(sub, name):
+    p = _command(sub, name, "run a case live in a window (Taichi GGUI): play, orbit, "
+                            "colour modes, clip plane, what-if sliders",
+                 _case_arg, _out_arg, _arch_arg, _quick_arg, _size_arg)
+    p.add_argument("--offscreen", action="store_true",
+                   help="no window: render --frames redraws off-screen (needs Vulkan, no display)")
+    p.add_argument("--frames", type=_positive_int, default=None,
+                   help="stop after this many redraws (with --offscreen: default 3)")
+    p.add_argument("--play", action="store_true", help="start playing at once")
+    p.add_argument("--screenshot", default=None, metavar="PNG",
+                   help="save the last window picture (panel included) to this file")
+
+
 def cmd_view(args) -> int:
     from .viewer import ViewerController, run_window, viewer_unavailable
 
@@ -460,6 +384,38 @@ def cmd_view(args) -> int:
     print(f"{ctl.case.name}: {info['frames']} redraws, t = {ctl.sim.t:.4g} s, "
           f"{ctl.sim.steps} steps" + (f"; {info['screenshot']}" if info["screenshot"] else ""))
     return 0
+
+
+def _add_render(sub, name):
+    p = _command(sub, name, "render the saved frames of a run to MP4 and PNGs",
+                 _arch_arg, _size_arg)
+    p.add_argument("outdir", help="a run's output folder (with frames/, run.json)")
+    p.add_argument("--color-by", choices=("temperature", "fill", "solid_fraction", "speed"),
+                   default=None, action="append", dest="modes",
+                   help="colour mode (repeatable: one video each)")
+    p.add_argument("--camera", choices=("iso", "front", "side", "top"), default="iso",
+                   help="camera preset from the run's bounding box (2D runs: front)")
+    p.add_argument("--fps", type=_positive_float, default=30.0, help="video frames per second")
+    pngs = p.add_mutually_exclusive_group()
+    pngs.add_argument("--png", choices=("key", "all", "none"), default="key",
+                      help="PNGs in OUTDIR/png_<mode>/: key (default) the end of the fill, "
+                           "mid-solidification and the last frame (end_of_fill.png, ...); all "
+                           "every frame; none")
+    pngs.add_argument("--no-png", action="store_true", help="only the MP4 (--png none)")
+    p.add_argument("--style", choices=("auto", "particles", "surface"), default=None,
+                   help="the melt as particles or as its reconstructed surface (default: the "
+                        "run's [render] style, 'auto': the surface in 3D where it costs at most "
+                        "0.5 s per frame)")
+    p.add_argument("--paraview", action="store_true",
+                   help="also write the ParaView series (OUTDIR/paraview/melt.pvd, mould.pvd)")
+    p.add_argument("--surface-mesh", action="store_true",
+                   help="also every frame's melt surface as a mesh (3D runs): "
+                        "OUTDIR/surface/melt_NNNNN.vtk and melt.pvd for ParaView")
+    p.add_argument("--surface-format", choices=("vtk", "obj", "ply"), default="vtk",
+                   help="format of --surface-mesh: vtk (ParaView, with T, fs, fill time, "
+                        "t_solid), ply (Blender, with the values), obj (geometry)")
+    p.add_argument("--no-video", action="store_true",
+                   help="no MP4/PNG (with --paraview or --surface-mesh)")
 
 
 def cmd_render(args) -> int:
@@ -496,6 +452,33 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _add_sweep(sub, name):
+    p = _command(sub, name, "what-if: run a case with several parameter values and "
+                            "compare (table + montage)",
+                 _case_arg, _out_arg, _arch_arg, _quick_arg, _quiet_arg, _no_render_arg)
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a case key or what-if name (melt.temperature, pour.velocity, "
+                        "pour.mass_flow_rate, pour.head, shot.speed) and its values; KEY=A:B:N "
+                        "gives N values from A to B; repeat for a grid of every combination")
+    p.add_argument("--zip", action="store_true",
+                   help="pair the --vary lists value by value instead of every combination")
+    p.add_argument("--variants", default=None, metavar="CSV",
+                   help="a list of variants instead: a CSV with a header of keys, a row each")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="variants at once on this machine (default: one per core)")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="CPU threads per variant (default cores / jobs; on Dask all the "
+                        "worker's)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the variants on this Dask cluster instead of locally (workers need "
+                        "taichi_cast installed and the same paths for the case's STL and --out)")
+    p.add_argument("--variant-timeout", type=_positive_float, default=None, metavar="S",
+                   help="mark a variant failed after this many seconds")
+    p.add_argument("--rerun", action="store_true",
+                   help="run every variant again, even those already completed in --out")
+    p.add_argument("--no-montage", action="store_true", help="no montage picture and video")
+
+
 def cmd_sweep(args) -> int:
     from .run.sweeps import grid, parse_vary, read_variants, sweep
 
@@ -526,6 +509,25 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _add_bench(sub, name):
+    p = _command(sub, name, "particle-steps per second on a standard 3D dam break",
+                 _arch_arg, _json_arg)
+    p.add_argument("--particles", type=_positive_int, default=None,
+                   help="fluid particles (default 100,000; 200,000 with --render)")
+    p.add_argument("--steps", type=_positive_int, default=100, help="timed steps")
+    p.add_argument("--warmup", type=int, default=20, help="untimed steps after the first")
+    p.add_argument("--support-ratio", type=_positive_float, default=None,
+                   help="support radius in units of dx (default 2 x smoothing_ratio = 2.6)")
+    p.add_argument("--thermal", action="store_true",
+                   help="A356 in an H13 die: time the conduction pass and the heat-only stage too")
+    p.add_argument("--render", action="store_true",
+                   help="time the renderer instead: ms per 1280x720 frame at --particles "
+                        "(default 200,000 for this)")
+    p.add_argument("--style", choices=("particles", "surface"), default="particles",
+                   help="with --render: draw spheres, or reconstruct the surface each frame "
+                        "and draw it (reconstruction and drawing timed apart)")
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
@@ -547,14 +549,32 @@ def cmd_bench(args) -> int:
     return 0
 
 
+# the commands in --help order: (name, adds its sub-parser, runs it)
+COMMANDS = (("run", _add_run, cmd_run), ("mould", _add_mould, cmd_mould),
+            ("case", _add_case, cmd_case), ("render", _add_render, cmd_render),
+            ("view", _add_view, cmd_view), ("sweep", _add_sweep, cmd_sweep),
+            ("bench", _add_bench, cmd_bench))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .version import __version__
+
+    p = argparse.ArgumentParser(prog="taichi-cast",
+                                description="SPH simulation of casting: mould filling on Taichi.")
+    p.add_argument("--version", action="version", version=f"taichi-cast {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, add, _ in COMMANDS:
+        add(sub, name)
+    return p
+
+
 def main(argv=None) -> int:
     # stdout carries results (--json); Taichi's import banner would land there
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        return {"run": cmd_run, "bench": cmd_bench, "mould": cmd_mould, "case": cmd_case,
-                "render": cmd_render, "sweep": cmd_sweep, "view": cmd_view}[args.command](args)
+        return {name: run for name, _, run in COMMANDS}[args.command](args)
     except RunInterrupted as err:
         print(f"taichi-cast: {err}", file=sys.stderr)
         return err.exit_code

@@ -23,12 +23,10 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
-from .analysis.defect_watch import DefectWatch
-from .analysis.numerics import ViscosityWatch
+from .analysis.reports import Geometry, Population, Reports
 from .case import Case
 from .errors import TaichiCastError
 from .kinds import VENTED, WALL
-from .reports import Reports
 from .setup.layout import build_layout
 from .setup.resolve import Switches, check_resources, prepare, resolve
 from .solver.boundary import Boundary
@@ -38,7 +36,7 @@ from .solver.fill import Fill
 from .solver.flow import VERLET_EULER_EVERY, Flow
 from .solver.fronts import Fronts
 from .solver.neighbours import NeighbourGrid
-from .solver.pour import CLOSED, ENDED_BASIN, Inflow, PourDriver
+from .solver.pour import ENDED_BASIN, Inflow, PourDriver
 from .solver.thermal import Thermal
 
 
@@ -73,8 +71,9 @@ class FrameState:
 
 
 @ti.data_oriented
-class Simulation(Reports):
-    """A case turned into Taichi fields; `step()`/`run()` advance it, `snapshot()` reads it."""
+class Simulation:
+    """A case turned into Taichi fields; `step()`/`run()` advance it, `snapshot()` reads it,
+    `reports` (analysis/reports.py) reads out the rest: summaries, the fill, the watchdog."""
 
     def __init__(self, case: Case, arch: str = "cpu", mould_cache: bool = True, log=None):
         self.source_case = case
@@ -89,42 +88,46 @@ class Simulation(Reports):
         layout = build_layout(case, res, self.mould_sample)
         self.sw = sw = Switches.build(case, res, layout)
         self.inlet = layout.inlet
-        self.n_fluid, self.n_wall, self.n = layout.n_fluid, layout.n_wall, layout.n
-        self.n_active = layout.n_fluid + layout.n_wall
-        self.cavity_mask, self.vent_mask = layout.cavity_mask, layout.vent_mask
-        self.spill = layout.spill
+        self.population = Population(n_fluid=layout.n_fluid, n_wall=layout.n_wall, n=layout.n,
+                                     n_active=layout.n_fluid + layout.n_wall)
         # the solvers, each owning its passes; the fields are shared, owned by `fields`
         self.fields = f = ParticleFields(dim, layout, res, len(case.outlet), sw.variable_h)
         margin = res.wall_layers * res.dx + res.cell_size
         self.grid = NeighbourGrid(dim, f.state.x, f.props.kind,
                                   np.asarray(case.domain.lower) - margin,
-                                  np.asarray(case.domain.upper) + margin, res.cell_size, self.n,
+                                  np.asarray(case.domain.upper) + margin, res.cell_size, layout.n,
                                   deterministic=(arch == "cpu"), retired_from=VENTED,
                                   mould_code=WALL)
-        self.thermal = Thermal(f, self.grid, res, sw, case)
+        self.thermal = Thermal(f, self.grid, res, sw)
         self.inflow = Inflow(f, layout, self.thermal)
-        self.exits = Exits(f, layout, res, sw, case)
+        self.exits = Exits(f, layout, res, sw)
         self.flow = Flow(f, self.grid, self.exits, self.inflow, res, sw,
                          launch_by_pass=runtime.profiling())
         self.boundary = Boundary(f, self.grid, res)
-        self.fronts = Fronts(f, self.grid, res, sw, case)
-        self.fill = Fill(f, layout, res, case)
-        self.pour = (PourDriver(layout.inlet, self.inflow, f, res, case,
+        self.fronts = Fronts(f, self.grid, res, sw)
+        self.fill = Fill(f, layout, res)
+        self.pour = (PourDriver(layout.inlet, self.inflow, f, res,
                                 capacity_particles=int(layout.cavity_mask.sum()))
                      if layout.inlet else None)
-        mass = f.upload(layout, res, case)
+        mass = f.upload(layout, res)
         if arch == "vulkan":
             self._check_layout()
         # host state, one small record each
         self.clock = Clock()
         self.stage_state = StageState()
         self.frames = FrameState()
-        self.watch = DefectWatch.fresh(layout.cavity_mask.shape)
-        self.viscosity_watch = ViscosityWatch()
+        # the read-outs, handed what they read (and owning the monitors' state)
+        self.reports = Reports(
+            fields=f, grid=self.grid, flow=self.flow, res=res, dim=dim,
+            geometry=Geometry(cavity_mask=layout.cavity_mask, vent_mask=layout.vent_mask,
+                              spill=layout.spill, mould_sample=self.mould_sample,
+                              plan=layout.inlet),
+            pour=self.pour, fill=self.fill, clock=self.clock, stage_state=self.stage_state,
+            population=self.population)
         f.reset_health()
         self.thermal.update_phase(self.n_active)
-        self.initial_mass = float(mass[: self.n_fluid].astype(np.float64).sum())
-        self.initial_enthalpy = self.total_enthalpy()
+        self.initial_mass = float(mass[: layout.n_fluid].astype(np.float64).sum())
+        self.reports.initial_enthalpy = self.reports.total_enthalpy()
 
     def _device_fields(self):
         """The solvers' attributes, among them every Taichi field of the simulation."""
@@ -174,8 +177,9 @@ class Simulation(Reports):
             clock.flow_steps += 1
         clock.steps += 1
         if self.pour is not None and self.stage == "flow":    # P9 inflow
-            self.n_active = self.pour.after_step(self.t, self.t - t_before, self.n_active,
-                                                 self.fill.state.time is not None)
+            self.population.n_active = self.pour.after_step(self.t, self.t - t_before,
+                                                            self.n_active,
+                                                            self.fill.state.time is not None)
 
     def _reorder(self, n: int):
         self.fields.reorder(n, self.grid.sorted_index)
@@ -185,11 +189,11 @@ class Simulation(Reports):
 
     def check(self):
         """Between steps: the watchdog, the fill, the stage (flow -> heat-only)."""
-        self.check_health()
+        self.reports.check_health()
         self.update_fill()
         if self.pour is not None and self.stage == "flow":
             if self.pour.regulated:                                   # the pourer (pour.py)
-                self.pour.regulate(self.t, self.fill.basin_share(), self.outflow_mass())
+                self.pour.regulate(self.t, self.fill.basin_share(), self.reports.outflow_mass())
             if self.pour.state.ended_by == ENDED_BASIN:
                 self.fill.mark_full(self.t, ENDED_BASIN)
         self._check_stage()
@@ -204,7 +208,7 @@ class Simulation(Reports):
         if self.stage == "heat":
             return
         n = self.n_active
-        if self.thermal_active and self.clock.flow_steps > 0:
+        if self.res.thermal_active and self.clock.flow_steps > 0:
             self.thermal.catch_up(n)         # bring H up to the switch time
         self.stage_state.kinetic_energy_discarded = float(self.flow.zero_velocities(n))
         # the pour is over when the flow stops (a buffer still behind the plane stays melt there)
@@ -230,9 +234,9 @@ class Simulation(Reports):
     def _check_stage(self):
         """Flow -> heat-only when the melt has come to rest (or at max_flow_time)."""
         th = self.case.thermal
-        if self.stage != "flow" or not self.thermal_active or th.heat_only == "never":
+        if self.stage != "flow" or not self.res.thermal_active or th.heat_only == "never":
             return
-        if self.pour is not None and (self.pour.state.phase != CLOSED
+        if self.pour is not None and (not self.pour.state.closed
                                       or self.pour.state.emitted == 0):
             return                    # the melt cannot be at rest while it is still poured
         if th.max_flow_time is not None and self.t >= th.max_flow_time * (1 - 1e-12):
@@ -250,7 +254,7 @@ class Simulation(Reports):
 
     @property
     def all_solid(self) -> bool:
-        return self.thermal_active and self.solidifying and \
+        return self.res.thermal_active and self.res.solidifying and \
             self.thermal.liquid_left == 0
 
     @property
@@ -264,17 +268,12 @@ class Simulation(Reports):
     @property
     def finished(self) -> bool:
         if self.case.process.until == "filled":
-            return self.fill_time is not None
+            return self.fill.state.time is not None
         return self.ends_when_solid and self.all_solid and not self.pouring_active
 
     @property
     def pouring_active(self) -> bool:
         return self.pour is not None and not self.pour.state.done
-
-    @property
-    def pour_over(self) -> bool:
-        """No inlet, or its inlet closed: nothing more will enter."""
-        return self.pour is None or self.pour.state.phase == CLOSED
 
     def advance_to(self, t_target: float, check_every: int = 25, progress=None,
                    wall_budget: float | None = None):
@@ -284,7 +283,7 @@ class Simulation(Reports):
         if self.clock.stage_started is None:
             self._stage_clock_switch()
         k = 0
-        mft = self.case.thermal.max_flow_time if self.thermal_active else None
+        mft = self.case.thermal.max_flow_time if self.res.thermal_active else None
         while self.t < t_target * (1 - 1e-12) and not self.finished:
             if wall_budget is not None and k and time.perf_counter() - start > wall_budget:
                 break
@@ -311,7 +310,7 @@ class Simulation(Reports):
         if self.frames.begun:
             return
         self.frames.begun = True
-        if self.thermal_active and self.case.thermal.heat_only == "from_start":
+        if self.res.thermal_active and self.case.thermal.heat_only == "from_start":
             self.enter_heat_only("thermal.heat_only = 'from_start' (instant fill)")
         self.update_fill()
         self._frame_records()
@@ -382,14 +381,18 @@ class Simulation(Reports):
         thermal_gradient (K/m) at t_solid, and niyama = G / sqrt(cooling rate) in (K s)^0.5 / m
         (NaN until solid; divide by 1000 for the customary (K s)^0.5 / mm).
         """
-        snap = self.fields.read(self.n_active)   # particles not yet emitted are left out
-        snap["t"] = np.float64(self.t)
-        G, rate = snap["thermal_gradient"], snap["cooling_rate"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            snap["niyama"] = np.where((snap["t_solid"] >= 0) & (rate > 0), G / np.sqrt(rate),
-                                      np.nan).astype(np.float32)
-        snap.update(self._defect_flags(snap["x"], snap["kind"]))
-        return snap
+        return self.reports.snapshot()
+
+    def _frame_records(self):
+        """At every output frame: the fill's and the pour's histories, and in the flow stage
+        the watches (analysis/reports.py)."""
+        self.fill.state.history.append([self.t, self.fill.state.fraction])
+        if self.pour is not None:
+            self.pour.record_shot(self.t)
+            if self.pour.regulated:
+                self.pour.record_rate(self.t, self.reports.behind_inlet())
+        if self.stage == "flow":
+            self.reports.watch_frame()
 
     # ----------------------------------------------------------- read-only faces
     t = property(lambda self: self.clock.t)
@@ -398,21 +401,7 @@ class Simulation(Reports):
     compile_s = property(lambda self: self.clock.compile_s)
     wall_s = property(lambda self: self.clock.wall_s)
     stage = property(lambda self: self.stage_state.name)
-    props = property(lambda self: self.fields.props)
-    state = property(lambda self: self.fields.state)
-    record = property(lambda self: self.fields.record)
-    work = property(lambda self: self.fields.work)
-    arrival = property(lambda self: self.fields.arrival)
-    fill_fraction = property(lambda self: self.fill.state.fraction)
-    fill_time = property(lambda self: self.fill.state.time)
-    material_names = property(lambda self: self.res.materials.names)
-    laws = property(lambda self: self.res.materials.laws)
-    thermal_active = property(lambda self: self.res.thermal_active)
-    mould_thermal = property(lambda self: self.res.mould_thermal)
-    solidifying = property(lambda self: self.res.solidifying)
-    heat_every = property(lambda self: self.res.heat_every)
-    dt_heat = property(lambda self: self.res.dt_heat)
-    interface_C = property(lambda self: self.res.interface_C)
-    emitted = property(lambda self: self.pour.state.emitted if self.pour else 0)
-    heat_only_since = property(lambda self: self.stage_state.heat_only_since)
-    heat_only_reason = property(lambda self: self.stage_state.heat_only_reason)
+    n_active = property(lambda self: self.population.n_active)
+    n_fluid = property(lambda self: self.population.n_fluid)
+    n_wall = property(lambda self: self.population.n_wall)
+    n = property(lambda self: self.population.n)

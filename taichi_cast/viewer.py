@@ -290,7 +290,7 @@ class ViewerController:
         lines = [self.case.name,
                  (f"t = {t * 1000:.2f} ms" if t < 1 else f"t = {t:.3f} s")
                  + ("" if self.playing else "  (paused)") + ("  REC" if self.recording else ""),
-                 f"fill {sim.fill_fraction * 100:.0f} %   {sim.n_active:,} particles",
+                 f"fill {sim.reports.fill_fraction * 100:.0f} %   {sim.n_active:,} particles",
                  f"{sim.steps} steps, {self.steps_per_s:.0f} steps/s"]
         return lines
 
@@ -304,7 +304,7 @@ class ViewerController:
         snap = self.sim.snapshot()
         case = self.case.to_dict()
         if self.mode == "fill":
-            fm = self.sim.fill_map()
+            fm = self.sim.reports.fill_map()
             fm["dx"] = float(fm["dx"])
             arr = fm["arrival"]
             scale = (0.0, max(float(arr.max()) if (arr >= 0).any() else 0.0, 1e-6))

@@ -8,6 +8,7 @@ import pytest
 from conftest import MOULDS
 from taichi_cast.case import load_case
 from taichi_cast.errors import CaseError
+from taichi_cast.post.folder import RunFolder
 
 GOOD = (MOULDS / "hydrostatic_2d.toml").read_text()
 
@@ -141,16 +142,16 @@ def test_unstable_run_stops_with_diagnosis_and_keeps_frames(tmp_path):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert "sound_speed" in r.stderr
-    import json
-    manifest = json.loads((out / "run.json").read_text())
+    run = RunFolder(out)
+    manifest = run.manifest()
     assert manifest["status"] == "unstable"
     assert "less than 10 x" in r.stderr and manifest["warnings"]
-    assert len(list((out / "frames").glob("frame_*.npz"))) >= 1
+    assert len(run.frames()) >= 1
     # the diagnostic frame: the state where it went wrong, the suspects marked and drawn
     import numpy as np
-    with np.load(out / "diagnostic.npz") as d:
+    with np.load(run.diagnostic_path) as d:
         assert d["suspect"].any() and len(d["suspect"]) == len(d["kind"])
-    assert (out / "diagnostic.png").stat().st_size > 1000
+    assert run.diagnostic_picture.stat().st_size > 1000
 
 
 def test_missing_gpu_backend_is_a_clear_error(tmp_path):

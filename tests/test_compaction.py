@@ -79,7 +79,7 @@ def test_a_poured_melt_rests_at_the_level_its_mass_gives(settled):
 
 
 def test_the_landed_melt_is_as_dense_as_its_particles_say(settled):
-    c = settled.compaction()
+    c = settled.reports.compaction()
     print(c)
     assert c["particles"] > 100
     assert c["mean"] >= 0.98 and c["p5"] >= 0.95
@@ -90,13 +90,14 @@ def test_the_landed_melt_is_as_dense_as_its_particles_say(settled):
 def test_melt_left_thin_is_warned_about_in_run_json(tmp_path):
     """With the re-initialisation off, the landed melt keeps the gap it entered with: run.json
     numerics.compaction says so (below 0.97) and the run's warnings carry it."""
-    import json
-
     from taichi_cast import run_case
+    from taichi_cast.post.folder import RunFolder
     case = stream_pour(2, 0.1, 0.004, 0.3, 0.3, density_reinit_every=0)
     run_case(case, tmp_path / "o", quiet=True, render=False)
-    m = json.loads((tmp_path / "o" / "run.json").read_text())
+    m = RunFolder(tmp_path / "o").manifest()
     c = m["numerics"]["compaction"]
-    assert c["mean"] < 0.97 and c["particles"] > 20
+    # a mean over enough full-support particles to be one (18 here on one CPU, over 20 on
+    # another: the splash's order of floating-point sums differs), and well short of rho0
+    assert c["mean"] < 0.97 and c["particles"] >= 12
     assert any(w.startswith("numerics: the melt is") and "density_reinit_every" in w
                for w in m["warnings"])

@@ -45,7 +45,7 @@ def test_a_cold_pour_into_a_thin_section_is_a_misrun_and_a_hot_one_is_not(tmp_pa
     fluidity_mould(stl)
     sim = Simulation(fluidity_case(stl, A356.liquidus + superheat), mould_cache=False)
     sim.run()
-    d = sim.defect_summary()
+    d = sim.reports.defect_summary()
     assert d["misrun"]["flag"] is misrun, d["misrun"]["why"]
     if misrun:
         # where: the far part of the channel, never reached
@@ -106,7 +106,7 @@ def test_air_in_a_closed_channel_end_is_trapped_and_a_vent_lets_it_out(tmp_path,
             Outlet(name="vent", lower=[0.0395, 0.0040], upper=[0.046, 0.0060])]})
     sim = Simulation(case, mould_cache=False)
     sim.run()
-    ent = sim.defect_summary()["entrapment"]
+    ent = sim.reports.defect_summary()["entrapment"]
     assert ent["flag"] is (not vented)
     if not vented:
         peak = ent["during_fill"]

@@ -57,7 +57,7 @@ def test_switch_at_the_prescribed_position_and_gate_speed_from_the_area_ratio():
         inl = snap["kind"] == INLET
         times.append(sim.t)
         buffer_speed.append(float(snap["v"][inl, 0].mean()) if inl.any() else 0.0)
-        mass_at[round(float(t), 4)] = sim.emitted * sim.inlet.particle_mass
+        mass_at[round(float(t), 4)] = sim.reports.emitted * sim.inlet.particle_mass
         # the liquid within 3 spacings past the gate plane, in the gate's columns
         near = ((snap["kind"] == FLUID) & (snap["x"][:, 0] > 0.004) & (snap["x"][:, 0] < 0.007)
                 & (np.abs(snap["x"][:, 1] - 0.01) < 0.5 * GATE))
@@ -69,7 +69,7 @@ def test_switch_at_the_prescribed_position_and_gate_speed_from_the_area_ratio():
     fast = times[buffer_speed > 0.5 * (v_slow + v_fast) * ratio]
     assert t_switch < fast[0] <= t_switch + 0.0005 + 1e-9
     # the plunger's travel at the switch, as the run recorded it
-    hist = np.array(sim.fill_summary()["shot"]["history"]) if sim.pour.state.shot_history else None
+    hist = np.array(sim.reports.fill_summary()["shot"]["history"]) if sim.pour.state.shot_history else None
     assert sim.pour.state.plunger_travel == pytest.approx(s_switch + v_fast * (sim.t - t_switch), rel=0.02)
     # gate speed = plunger speed x area ratio, within 5 %, in the liquid past the gate
     assert samples[0.008] == pytest.approx(v_slow * ratio, rel=0.05)

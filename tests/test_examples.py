@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from taichi_cast.post.folder import RunFolder
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
@@ -25,7 +27,7 @@ def poured(tmp_path_factory):
 
 def test_pour_a_part_writes_the_case_and_runs_it(poured):
     out, run = poured
-    assert out.with_suffix(".toml").is_file() and (out / "run.json").is_file()
+    assert out.with_suffix(".toml").is_file() and RunFolder(out).manifest_path.is_file()
     assert run["status"].startswith("completed") and run["fill"]["mass_poured_kg"] > 0
 
 

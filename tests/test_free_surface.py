@@ -43,7 +43,7 @@ def _run(spec: dict, steps: int):
 
 def test_a_free_surface_loses_the_flat_faces_flux_and_the_balance_counts_it():
     sim, before, after = _run(_block(top_open=True, loss=True), 50)
-    bal = sim.enthalpy_balance()
+    bal = sim.reports.enthalpy_balance()
     lost = bal["through_free_surface_J"]
     assert lost < 0
     assert abs(bal["imbalance_J"]) < 1e-9 * bal["initial_J"]
@@ -69,7 +69,7 @@ def test_conduction_beside_walls_that_do_not_conduct_conserves_enthalpy_and_lose
     its particle through the reorders (before, walls kept some melt particle's k and the melt
     leaked 3e-4 of its enthalpy into them in 10 steps)."""
     sim, _, after = _run(_block(top_open=False, loss=True, two_temperatures=True), 40)
-    bal = sim.enthalpy_balance()
+    bal = sim.reports.enthalpy_balance()
     assert bal["through_free_surface_J"] == 0.0
     assert abs(bal["imbalance_relative"]) < 1e-9
     melt = after["kind"] == 0

@@ -23,12 +23,12 @@ def poured():
 def test_inlet_mass_is_exact(poured):
     sim, frames = poured
     plan = sim.inlet
-    assert sim.emitted % plan.points == 0 and sim.emitted > 0
-    assert sim.fluid_mass() == pytest.approx(sim.emitted * plan.particle_mass, rel=1e-12)
+    assert sim.reports.emitted % plan.points == 0 and sim.reports.emitted > 0
+    assert sim.reports.fluid_mass() == pytest.approx(sim.reports.emitted * plan.particle_mass, rel=1e-12)
     last = frames[-1]
     melt = last["kind"] != WALL
     assert float(last["mass"][melt].astype(np.float64).sum()) == pytest.approx(
-        sim.emitted * plan.particle_mass, rel=1e-6)
+        sim.reports.emitted * plan.particle_mass, rel=1e-6)
     assert not np.any(last["kind"] == INLET)          # the buffer drained after the stop
     # frames only grow, by whole layers, in emission order
     counts = [len(f["kind"]) for f in frames]
@@ -97,7 +97,7 @@ def test_cup_fills_to_the_level_of_the_volume_rate(poured):
     assert sph_level == pytest.approx(predicted, rel=0.01)
     assert count_level == pytest.approx(predicted, rel=0.01)
     assert abs(tops.mean() - predicted) < dx
-    assert sim.fill_fraction == pytest.approx(predicted / 0.12, rel=0.01)
+    assert sim.reports.fill_fraction == pytest.approx(predicted / 0.12, rel=0.01)
 
 
 def test_fill_until_filled_and_arrival_map():
@@ -115,8 +115,8 @@ def test_fill_until_filled_and_arrival_map():
                                 "process": {"until": "filled", "fill_threshold": 0.7}})
     sim = Simulation(case)
     sim.run()
-    assert sim.fill_time is not None and sim.t == pytest.approx(sim.fill_time, abs=0.05)
-    arrival = sim.fill_map()["arrival"]
+    assert sim.reports.fill_time is not None and sim.t == pytest.approx(sim.reports.fill_time, abs=0.05)
+    arrival = sim.reports.fill_map()["arrival"]
     assert (arrival[:, :10] >= 0).mean() > 0.95
     # away from the falling jet (the side columns) the tank fills from the bottom up
     side = arrival[:4]
@@ -191,9 +191,10 @@ def test_a_part_poured_into_its_narrow_top_fills_until_the_melt_backs_up(tmp_pat
                      mould_cache=False)
     assert sim.fill.opening_cells == 0 and sim.fill.stream_cells == 3
     sim.run()
-    fill = sim.fill_summary()
+    fill = sim.reports.fill_summary()
     assert fill["cup_full_rule"] is False
-    assert fill["filled_by"] == fill["ended_by"] == "fill threshold"
+    assert fill["filled_by"] == "fill threshold"
+    assert fill["ended_by"] in ("fill threshold", "cavity capacity poured")
     assert fill["fill_fraction"] >= 0.95
     # it poured on as long as the stream entered freely: 0.82 kg/m fit in the part
     assert fill["mass_poured_kg"] > 0.8 * 0.824e-3 * 998.2
@@ -217,7 +218,10 @@ def test_the_pourer_keeps_a_choked_basin_full_until_the_casting_is(tmp_path):
     brims at about 0.14 s. The pourer throttles the pour on the basin's level rather than
     stopping it there (before issue 27 the pour ended 'cup full' at 0.19 s with the cavity 39 %
     full), and the casting fills to the threshold (95.1 % at 1.07 s; 4 % of the melt poured
-    sloshes over the rim as the basin first brims, as it did before)."""
+    sloshes over the rim as the basin first brims, as it did before). Which of the pourer's
+    two proper ends comes first is a race (the fill threshold, or the cavity's capacity poured
+    a step before it: 0.94 s on another CPU, with the same 95.1 %); a basin-full end is not
+    one of them."""
     stl = tmp_path / "choke.stl"
     _choked_cavity(stl)
     sim = Simulation(_water_poured_into(stl, "choke", end_time=2.0, spacing=0.002,
@@ -226,15 +230,16 @@ def test_the_pourer_keeps_a_choked_basin_full_until_the_casting_is(tmp_path):
                      mould_cache=False)
     assert sim.fill.opening_cells > 0                 # a cup: the stream covers part of it
     sim.run()
-    fill = sim.fill_summary()
-    assert fill["filled_by"] == fill["ended_by"] == "fill threshold"
-    assert fill["fill_fraction"] >= 0.95 and sim.fill_time > 0.5
+    fill = sim.reports.fill_summary()
+    assert fill["filled_by"] == "fill threshold"
+    assert fill["ended_by"] in ("fill threshold", "cavity capacity poured")
+    assert fill["fill_fraction"] >= 0.95 and sim.reports.fill_time > 0.5
     rates = np.asarray(fill["pourer"]["rate_history"])
-    pouring = rates[(rates[:, 0] > 0.1) & (rates[:, 0] <= sim.fill_time)]
+    pouring = rates[(rates[:, 0] > 0.1) & (rates[:, 0] <= sim.reports.fill_time)]
     # throttled: on average well under the plan while the basin stands full, never above it
     assert pouring[:, 2].mean() < 0.6 * pouring[:, 1].mean()
     assert pouring[:, 2].max() <= pouring[:, 1].max() * (1 + 1e-6)
-    spilled = sim.outflow_summary()["spilled"]["mass_kg"]
+    spilled = sim.reports.outflow_summary()["spilled"]["mass_kg"]
     assert spilled < 0.06 * fill["mass_poured_kg"]
 
 
@@ -242,16 +247,15 @@ def test_a_pour_that_stops_short_is_not_plainly_completed(tmp_path, capsys):
     """A pour stopped by its own stop_time with the tank 14 % full: status 'completed (fill
     incomplete: 14 %)', fill.ended_by 'inlet stop_time' in run.json and summary.json, and a
     warning at the end."""
-    import json
-
     from taichi_cast import run_case
+    from taichi_cast.post.folder import RunFolder
     case = pour_tank(end_time=0.15, spacing=0.004, velocity=0.5, stop_time=0.1)
     m = run_case(case, tmp_path / "o", quiet=True, render=False)
     pct = 100 * m["fill"]["fill_fraction"]
     assert 3 < pct < 30
     assert m["status"] == f"completed (filled {pct:.1f} % of the cavity)"
     assert m["fill"]["ended_by"] == "inlet stop_time"
-    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    summary = RunFolder(tmp_path / "o").summary()
     assert summary["fill_ended_by"] == "inlet stop_time" and summary["status"] == m["status"]
     assert f"the pour ended (inlet stop_time) with {pct:.1f} % of the cavity filled" in \
         capsys.readouterr().err

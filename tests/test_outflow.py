@@ -33,10 +33,10 @@ def test_torricelli_outflow_speed(tmp_path):
         return floor_top + in_tank * dx * dx / width     # lattice volume / tank width
 
     sim.advance_to(0.1)
-    o1 = sim.outflow_summary()["catch"]
+    o1 = sim.reports.outflow_summary()["catch"]
     lev1 = level()
     sim.advance_to(0.3)
-    o2 = sim.outflow_summary()["catch"]
+    o2 = sim.reports.outflow_summary()["catch"]
     lev2 = level()
     assert o2["particles"] > 200
     m = o2["mass_kg"] - o1["mass_kg"]
@@ -47,7 +47,7 @@ def test_torricelli_outflow_speed(tmp_path):
     assert abs(v_slot / torricelli - 1) < 0.10, (v_slot, torricelli)
     assert abs(v_catch / math.sqrt(2 * G * (lev - outlet_top)) - 1) < 0.10
     # mass: in play + out = initial, to rounding
-    assert sim.fluid_mass() + sim.outflow_mass() == pytest.approx(sim.initial_mass, rel=1e-9)
+    assert sim.reports.fluid_mass() + sim.reports.outflow_mass() == pytest.approx(sim.initial_mass, rel=1e-9)
     snap = sim.snapshot()
     gone = snap["kind"] == VENTED
     assert gone.sum() == o2["particles"]
@@ -65,10 +65,10 @@ def test_spill_over_an_open_top_is_counted_not_an_error():
     })
     sim = Simulation(case)
     sim.run()
-    out = sim.outflow_summary()["spilled"]
+    out = sim.reports.outflow_summary()["spilled"]
     assert out["particles"] > 0
     assert np.sum(sim.snapshot()["kind"] == SPILLED) == out["particles"]
-    assert sim.fluid_mass() + out["mass_kg"] == pytest.approx(sim.initial_mass, rel=1e-9)
+    assert sim.reports.fluid_mass() + out["mass_kg"] == pytest.approx(sim.initial_mass, rel=1e-9)
 
 
 def test_a_closed_box_never_spills():
@@ -82,7 +82,7 @@ def test_a_closed_box_never_spills():
     })
     sim = Simulation(case)
     sim.run()
-    assert sim.outflow_summary()["spilled"]["particles"] == 0
+    assert sim.reports.outflow_summary()["spilled"]["particles"] == 0
     snap = sim.snapshot()
     assert np.all(snap["x"][snap["kind"] == FLUID, 1] < 0.03 + 0.001)
 
@@ -107,7 +107,7 @@ def test_over_the_rim_of_a_round_cup_is_a_spill(tmp_path):
         "fluid": [{"material": "water", "lower": [-0.008, -0.008, 0.0],
                    "upper": [0.008, 0.008, 0.01]}]})
     sim = Simulation(case, mould_cache=False)
-    assert sim.spill.rim_level < 0.020 + dx
+    assert sim.reports.geometry.spill.rim_level < 0.020 + dx
     x = sim.fields.state.x.to_numpy()
     kind = sim.fields.props.kind.to_numpy()
     ids = sim.fields.props.id.to_numpy()

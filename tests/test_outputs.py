@@ -65,7 +65,7 @@ def test_the_key_frames_only_are_pngs_by_default(run):
     # png = "all" (true in older cases): every frame, and the key PNGs are those very pictures
     info = render_run(run.path, "temperature", size=SIZE, png=True, out_name="every")
     every = sorted(run.png_dir("every").iterdir())
-    assert [p.name for p in every] == [f"frame_{k:05d}.png" for k in range(len(fs))]
+    assert every == [run.frame_picture("every", k) for k in range(len(fs))]
     assert info["pngs"] == len(fs) and info["key_frames"] == {}
     for name, at in keys.items():
         assert np.array_equal(iio.imread(run.png_dir("temperature") / f"{name}.png"),
@@ -131,7 +131,7 @@ def test_the_render_command_takes_png(run, capsys):
     base = ["render", str(run.path), "--color-by", "speed", "--size", "160x96"]
     n = len(run.frames())
     assert main(base + ["--png", "all"]) == 0
-    assert len(list(run.png_dir("speed").glob("frame_*.png"))) == n
+    assert len(run.pictures("speed")) == n
     assert f"; {n} PNGs" in capsys.readouterr().out
     assert main(base) == 0                                  # key, the default
     assert sorted(p.name for p in run.png_dir("speed").iterdir()) == sorted(
@@ -147,7 +147,7 @@ def test_surface_meshes_of_a_2d_run_are_refused_with_the_reason(run, capsys):
     assert main(["render", str(run.path), "--surface-mesh", "--no-video"]) != 0
     err = capsys.readouterr().err
     assert "surface meshes are for 3D runs" in err and "Traceback" not in err
-    assert not (run.path / "surface").exists()
+    assert not run.surface_dir.exists()
     # and a 2D run gets no casting surface, its melt drawn as particles by 'auto' with why
     assert not run.casting_surface_path.exists()
     video = run.manifest()["render"]["videos"]["temperature"]

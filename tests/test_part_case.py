@@ -11,6 +11,7 @@ import trimesh
 from conftest import MOULDS, ROOT
 from taichi_cast.case import load_case
 from taichi_cast.errors import CaseError
+from taichi_cast.post.folder import RunFolder
 from taichi_cast.setup.layout import build_layout
 from taichi_cast.setup.part_case import PartOptions, landing, make_case, thin_sections
 from taichi_cast.setup.resolve import prepare, resolve, resolve_materials
@@ -63,7 +64,7 @@ def _case_then_pour(tmp_path, stl, *extra):
     r = _cli("run", out, "--end-time", POUR_S, "--no-render", "--quiet", "--out",
              tmp_path / "run", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    run = RunFolder(tmp_path / "run").manifest()
     return facts, run
 
 
@@ -137,7 +138,7 @@ def test_generated_part_without_opening_pours(tmp_path):
     r = _cli("run", out, "--end-time", POUR_S, "--no-render", "--quiet", "--out",
              tmp_path / "run", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    _check_pour(facts, json.loads((tmp_path / "run" / "run.json").read_text()))
+    _check_pour(facts, RunFolder(tmp_path / "run").manifest())
 
 
 def test_part_with_its_own_cup_is_poured_there(tmp_path):
@@ -181,7 +182,7 @@ def test_die_shot_is_not_stopped_by_its_own_biscuit(tmp_path):
     r = _cli("run", tmp_path / "die.toml", "--end-time", "0.08", "--no-render", "--quiet",
              "--out", tmp_path / "run", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    fill = json.loads((tmp_path / "run" / "run.json").read_text())["fill"]
+    fill = RunFolder(tmp_path / "run").manifest()["fill"]
     assert fill["filled_by"] is None and fill["ended_by"] == "end_time"
     # the slow phase (0.3 m/s) fills biscuit and gate first: the plunger has moved 0.3 x 0.08 m
     assert fill["shot"]["plunger_travel_m"] == pytest.approx(0.3 * 0.08, rel=0.05)
@@ -281,7 +282,7 @@ def test_inlet_in_the_wall_pours(tmp_path):
     r = _cli("run", tmp_path / "side.toml", "--no-render", "--quiet", "--out", tmp_path / "run",
              cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    run = RunFolder(tmp_path / "run").manifest()
     fill = run["fill"]
     assert fill["mass_entered_kg"] == pytest.approx(fill["mass_flow_rate_kg_s"] * 0.06, rel=0.1)
     assert fill["fill_fraction"] > 0.03

@@ -16,24 +16,24 @@ def test_force_pass_equals_numpy_reference():
     sim = Simulation(dambreak_2d(density_diffusion=0.0))
     n = sim.n
     rng = np.random.default_rng(1)
-    v = sim.state.v.to_numpy()
-    kind = sim.props.kind.to_numpy()
+    v = sim.fields.state.v.to_numpy()
+    kind = sim.fields.props.kind.to_numpy()
     v[kind == FLUID] = rng.normal(scale=0.1, size=(int((kind == FLUID).sum()), 2))
-    sim.state.v.from_numpy(v.astype(np.float32))
+    sim.fields.state.v.from_numpy(v.astype(np.float32))
     sim.grid.build(n)
     sim.flow.equation_of_state(n, 0)
     sim.flow.rates(n)                   # the strain rates, for the eddy viscosity of the next
     sim.flow.equation_of_state(n, 0)
     sim.flow.rates(n)
-    x = sim.state.x.to_numpy().astype(float)
-    m = sim.props.mass.to_numpy()
-    rho = sim.state.rho.to_numpy()
-    p = sim.work.p.to_numpy()
-    mu = sim.work.mu.to_numpy()   # per particle: physical + eddy viscosity
-    strain = sim.state.strain.to_numpy()
+    x = sim.fields.state.x.to_numpy().astype(float)
+    m = sim.fields.props.mass.to_numpy()
+    rho = sim.fields.state.rho.to_numpy()
+    p = sim.fields.work.p.to_numpy()
+    mu = sim.fields.work.mu.to_numpy()   # per particle: physical + eddy viscosity
+    strain = sim.fields.state.strain.to_numpy()
     assert mu[kind == FLUID].std() > 0.1 * mu[kind == FLUID].mean()
-    a = sim.work.a.to_numpy() + sim.work.a_diss.to_numpy()
-    drho = sim.work.drho.to_numpy()
+    a = sim.fields.work.a.to_numpy() + sim.fields.work.a_diss.to_numpy()
+    drho = sim.fields.work.drho.to_numpy()
     tree = cKDTree(x)
     h = sim.res.h0
     checked = 0
@@ -61,7 +61,7 @@ def test_force_pass_equals_numpy_reference():
 @pytest.fixture(scope="module")
 def settled_tank():
     sim = Simulation(tank_2d(end_time=1.0))
-    m0 = sim.fluid_mass()
+    m0 = sim.reports.fluid_mass()
     sim.advance_to(1.0)
     return sim, m0
 
@@ -84,7 +84,7 @@ def test_hydrostatic_pressure(settled_tank):
 
 def test_mass_is_conserved_exactly(settled_tank):
     sim, m0 = settled_tank
-    assert sim.fluid_mass() == m0
+    assert sim.reports.fluid_mass() == m0
     assert (sim.snapshot()["kind"] == FLUID).sum() == sim.n_fluid
 
 
@@ -119,11 +119,11 @@ def test_summation_densities_start_in_equilibrium(mode):
     n = sim.n
     sim.grid.build(n)
     sim.flow.equation_of_state(n, 0)
-    rho = sim.state.rho.to_numpy()
+    rho = sim.fields.state.rho.to_numpy()
     sim.flow.density(n)
-    summed = sim.work.rho_sum.to_numpy()
-    kind = sim.props.kind.to_numpy()
-    x = sim.state.x.to_numpy()
+    summed = sim.fields.work.rho_sum.to_numpy()
+    kind = sim.fields.props.kind.to_numpy()
+    x = sim.fields.state.x.to_numpy()
     fl = kind == FLUID
     # (18) lacks neighbours at the free surface; (19) normalises that away
     inner = fl & (x[:, 1] < 0.15 - 2 * sim.res.support) if mode == "summation" else fl
@@ -146,7 +146,7 @@ def test_variable_h_hydrostatic():
     sim.advance_to(0.5)
     errors = hydrostatic_errors(sim, (0.05, 0.1, 0.14))
     assert max(abs(e) for e in errors) < 0.05, errors
-    assert sim.health()["variable_h_capped"] == 0
+    assert sim.reports.health()["variable_h_capped"] == 0
 
 
 @pytest.mark.slow

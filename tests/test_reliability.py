@@ -4,7 +4,6 @@ SIGINT stops at a frame with playable videos and a resumable checkpoint, an exis
 folder is not clobbered, a full disk ends the run cleanly, and the manifest records what
 reproduces a run."""
 import errno
-import json
 import os
 import signal
 import subprocess
@@ -18,6 +17,7 @@ import pytest
 from taichi_cast.run import checkpoint
 from taichi_cast.case import load_case
 from taichi_cast.errors import TaichiCastError
+from taichi_cast.post.folder import FRAME_PATTERN, RunFolder, legacy_checkpoint_name
 
 HERE = Path(__file__).parent
 POUR = HERE / "cases" / "tiny_pour_2d.toml"
@@ -46,7 +46,7 @@ def _wait_for(path: Path, proc, timeout=120):
 
 
 def _frames(out: Path):
-    return sorted((out / "frames").glob("frame_*.npz"))
+    return sorted(RunFolder(out).frames_dir.glob(FRAME_PATTERN))
 
 
 def _same_frames(a: Path, b: Path):
@@ -64,7 +64,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path, killed_run
     r = _cli("run", str(POUR), "--out", str(whole), "--quiet", "--no-render", *QUICK,
              env=killed_run_env)
     assert r.returncode == 0, r.stderr
-    m = json.loads((whole / "run.json").read_text())
+    m = RunFolder(whole).manifest()
     assert m["frames"] == 7 and m["fill"]["particles_emitted"] > 0
     # the manifest records what reproduces the run
     import hashlib
@@ -77,10 +77,10 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path, killed_run
 
     cut = tmp_path / "cut"
     proc = _start(cut, killed_run_env, "--no-render")
-    _wait_for(cut / "frames" / "frame_00004.npz", proc)
+    _wait_for(RunFolder(cut).frame_path(4), proc)
     proc.kill()                                       # SIGKILL: no chance to tidy up
     proc.communicate()
-    kept = checkpoint.checkpoints(cut / "checkpoints")
+    kept = checkpoint.checkpoints(RunFolder(cut).checkpoints_dir)
     assert kept and len(kept) <= 2                    # the last two are kept
     # the newest checkpoint is damaged (cut short, as by a crash while it was written):
     # it is detected and the one before is used; at most one interval more is recomputed
@@ -99,7 +99,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path, killed_run
     r = _cli("run", str(POUR), "--out", str(cut), "--quiet", "--no-render", "--resume", *QUICK,
              env=killed_run_env)
     assert r.returncode == 0, r.stderr
-    m = json.loads((cut / "run.json").read_text())
+    m = RunFolder(cut).manifest()
     assert m["status"].startswith("completed (filled ") and m["resumed"]["frame"] >= 2
     assert m["resumed"]["t"] >= 0.02                  # the pour was under way
     if len(kept) == 2:
@@ -111,26 +111,27 @@ def test_sigkill_then_resume_gives_the_uninterrupted_frames(tmp_path, killed_run
 def test_sigint_stops_at_a_frame_with_playable_video_and_resumes(tmp_path, killed_run_env):
     out = tmp_path / "int"
     proc = _start(out, killed_run_env)
-    _wait_for(out / "frames" / "frame_00003.npz", proc)
+    run = RunFolder(out)
+    _wait_for(run.frame_path(3), proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert "Resume with: taichi-cast run" in err and "--resume" in err
-    m = json.loads((out / "run.json").read_text())
-    s = json.loads((out / "summary.json").read_text())
+    m = run.manifest()
+    s = run.summary()
     assert m["status"] == "interrupted" and s["status"] == "interrupted"
     assert m["checkpoints"] and m["frames"] == len(_frames(out)) < 7
     import imageio.v2 as iio
-    assert iio.get_reader(out / "temperature.mp4").count_frames() == m["frames"]
+    assert iio.get_reader(run.video_path("temperature")).count_frames() == m["frames"]
     # the resume line works as printed
     line = err[err.index("Resume with: ") + len("Resume with: "):].strip().split()
     assert line[:2] == ["taichi-cast", "run"]
     r = _cli(*line[1:], "--quiet", env=killed_run_env)
     assert r.returncode == 0, r.stderr
-    m = json.loads((out / "run.json").read_text())
+    m = run.manifest()
     assert m["status"].startswith("completed (filled ") and m["frames"] == 7
-    assert iio.get_reader(out / "temperature.mp4").count_frames() == 7
+    assert iio.get_reader(run.video_path("temperature")).count_frames() == 7
 
 
 def test_overwrite_replaces_and_refusal_keeps(tmp_path):
@@ -138,10 +139,10 @@ def test_overwrite_replaces_and_refusal_keeps(tmp_path):
     # no render: what is replaced or refused is the run's folder, rendered or not
     args = ["run", str(COOL), "--out", str(out), "--quiet", "--end-time", "0.5", "--no-render"]
     assert _cli(*args).returncode == 0
-    first = (out / "run.json").read_text()
+    first = RunFolder(out).manifest_path.read_text()
     r = _cli(*args)
     assert r.returncode == 2 and "--overwrite" in r.stderr
-    assert (out / "run.json").read_text() == first    # untouched
+    assert RunFolder(out).manifest_path.read_text() == first    # untouched
     (out / "notes.txt").write_text("mine")
     r = _cli(*args, "--overwrite")
     assert r.returncode == 0, r.stderr
@@ -168,31 +169,31 @@ def test_disk_full_ends_cleanly_with_what_was_written(tmp_path, monkeypatch):
     out = tmp_path / "full"
     with pytest.raises(TaichiCastError, match="disk .* is full.*--resume"):
         runner.run_case(load_case(COOL), out, quiet=True, render=False)
-    m = json.loads((out / "run.json").read_text())     # complete, readable
+    m = RunFolder(out).manifest()                      # complete, readable
     assert m["status"] == "failed (disk)" and m["frames"] == 2
     for f in _frames(out):
         with np.load(f) as z:
             assert len(z["x"]) > 0
-    assert not list((out / "frames").glob("*.tmp*"))
+    assert not list(RunFolder(out).frames_dir.glob("*.tmp*"))
 
 
 def test_checkpoint_file_round_trip_and_damage(tmp_path):
-    p = tmp_path / "checkpoint_00001.ckpt"
+    p = tmp_path / legacy_checkpoint_name(1)
     checkpoint.write(p, {"format": checkpoint.FORMAT, "a": np.arange(5)})
     assert np.array_equal(checkpoint.read(p)["a"], np.arange(5))
     raw = bytearray(p.read_bytes())
     raw[-1] ^= 0xFF                                   # one flipped byte
     p.write_bytes(bytes(raw))
     assert checkpoint.read(p) is None
-    (tmp_path / "checkpoint_00002.ckpt").write_bytes(b"not a checkpoint")
-    assert checkpoint.read(tmp_path / "checkpoint_00002.ckpt") is None
+    (tmp_path / legacy_checkpoint_name(2)).write_bytes(b"not a checkpoint")
+    assert checkpoint.read(tmp_path / legacy_checkpoint_name(2)) is None
     assert checkpoint.latest(tmp_path) is None
 
 
 def test_a_tampered_checkpoint_is_skipped_for_the_one_before(tmp_path):
     """A checkpoint with one byte changed (a number, or a zip header field that no reader
     checks) or cut short fails its SHA-256 and the one before is used."""
-    folder = tmp_path / "checkpoints"
+    folder = RunFolder(tmp_path).checkpoints_dir
     for k in (3, 4):
         checkpoint.write(checkpoint.path_for(folder, k),
                          {"format": checkpoint.FORMAT, "frame": k, "x": np.arange(6.0) * k})
@@ -232,7 +233,7 @@ def test_a_checkpoint_holding_pickled_data_is_refused_without_running_it(tmp_pat
             return (os.mkdir, (str(marker),))
 
     blob = pickle.dumps({"format": checkpoint.FORMAT, "x": Payload()})
-    folder = tmp_path / "run" / "checkpoints"
+    folder = RunFolder(tmp_path / "run").checkpoints_dir
     folder.mkdir(parents=True)
     raw = checkpoint.path_for(folder, 2)
     raw.write_bytes(blob)
@@ -261,11 +262,13 @@ def test_a_checkpoint_holding_pickled_data_is_refused_without_running_it(tmp_pat
     for p in checkpoint.checkpoints(folder):
         p.unlink()
     import struct
-    old = folder / "checkpoint_00005.ckpt"
+    old = folder / legacy_checkpoint_name(5)
     old.write_bytes(b"TCCKPT01" + struct.pack("<Q", len(blob)) + bytes(32) + blob)
     from taichi_cast.run.runner import run_case
-    (tmp_path / "run" / "run.json").write_text("{}")
-    with pytest.raises(TaichiCastError, match=r"checkpoint_00005\.ckpt.*pickle.*--overwrite"):
+    RunFolder(tmp_path / "run").manifest_path.write_text("{}")
+    import re
+    with pytest.raises(TaichiCastError,
+                       match=re.escape(legacy_checkpoint_name(5)) + ".*pickle.*--overwrite"):
         run_case(load_case(COOL), tmp_path / "run", quiet=True, render=False, resume=True)
     assert not marker.exists()
 
@@ -327,7 +330,7 @@ def test_the_state_walk_finds_nested_components_and_restores_them_in_place():
 
     import tempfile
     with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "checkpoint_00001.npz"
+        p = checkpoint.path_for(Path(d), 1)
         checkpoint.write(p, {"format": checkpoint.FORMAT, "state": state})
         back = checkpoint.read(p)["state"]
     b = build()
@@ -394,8 +397,8 @@ def test_watchdog_flow_faster_than_sound(tmp_path):
     out = tmp_path / "fast"
     with pytest.raises(InstabilityError, match="half the sound speed.*max_expected_speed"):
         run_case(_water(tmp_path, sound_speed=5.0), out, quiet=True)
-    assert json.loads((out / "run.json").read_text())["status"] == "unstable"
-    with np.load(out / "diagnostic.npz") as d:
+    assert RunFolder(out).manifest()["status"] == "unstable"
+    with np.load(RunFolder(out).diagnostic_path) as d:
         assert d["suspect"].sum() > 10
 
 
@@ -409,7 +412,7 @@ def test_watchdog_diagnoses_each_condition(condition):
     sim = Simulation(_water(None, sound_speed=60.0))
     for _ in range(3):
         sim.step()
-    sim.check_health()                                 # a healthy start passes
+    sim.reports.check_health()                                 # a healthy start passes
     if condition == "dt":
         sim.fields.health.dt_free_min[None] = 1e-12                   # as after forces blew up
         match = "time step collapsed.*inlet overlapping walls.*sph.spacing"
@@ -420,7 +423,7 @@ def test_watchdog_diagnoses_each_condition(condition):
         sim.fields.health.rho_dev[None] = 0.3
         match = "30 % away from its reference.*sph.sound_speed"
     with pytest.raises(InstabilityError, match=match):
-        sim.check_health()
+        sim.reports.check_health()
 
 
 def test_sigterm_is_caught_like_sigint():
@@ -445,7 +448,7 @@ def test_watchdog_melt_through_the_mould_wall():
     case = quick_case(load_case(HERE.parent / "moulds" / "step_plate_pour_2d.toml"))
     sim = Simulation(case)
     sim.run(end_time=0.04)                            # the pour has started: melt in the sprue
-    kind = sim.props.kind.to_numpy()
+    kind = sim.fields.props.kind.to_numpy()
     i = int(np.flatnonzero(kind == FLUID)[0])
     ms = sim.mould_sample
     outside = ms.points(~(ms.cavity | ms.wall))
@@ -453,9 +456,9 @@ def test_watchdog_melt_through_the_mould_wall():
     # the box, nor the stream above the cup
     low = outside[outside[:, -1] < ms.points(ms.cavity)[:, -1].max() - 2 * ms.dx]
     target = low[len(low) // 2]
-    x = sim.state.x.to_numpy()
+    x = sim.fields.state.x.to_numpy()
     x[i] = target
-    sim.state.x.from_numpy(x)
+    sim.fields.state.x.from_numpy(x)
     with pytest.raises(InstabilityError, match="went through the mould wall.*wall_layers"):
         sim.next_frame()
 
@@ -464,8 +467,6 @@ def test_nan_in_the_particles_is_diagnosed_as_nan_through_run_case(tmp_path, mon
     """A NaN put into a melt particle's velocity and density (in the fields, not the counter):
     the run stops naming NaN and that particle, not 'left the domain' (Taichi's fast-math folds
     `x != x` away, so the solver reads bit patterns); run.json says unstable."""
-    import json
-
     from taichi_cast import Simulation, run_case
     from taichi_cast.case import load_case, quick_case
     from taichi_cast.errors import InstabilityError
@@ -477,11 +478,11 @@ def test_nan_in_the_particles_is_diagnosed_as_nan_through_run_case(tmp_path, mon
     def begin_then_poison(sim):
         begin(sim)
         if not poisoned:
-            kind = sim.props.kind.to_numpy()
+            kind = sim.fields.props.kind.to_numpy()
             i = int(np.flatnonzero(kind == FLUID)[len(kind) // 4])
-            poisoned["id"] = int(sim.props.id[i])
-            sim.state.v[i] = [float("nan")] * sim.dim
-            sim.state.rho[i] = float("nan")
+            poisoned["id"] = int(sim.fields.props.id[i])
+            sim.fields.state.v[i] = [float("nan")] * sim.dim
+            sim.fields.state.rho[i] = float("nan")
 
     monkeypatch.setattr(Simulation, "begin", begin_then_poison)
     case = quick_case(load_case(HERE.parent / "moulds" / "dambreak_2d.toml"))
@@ -494,11 +495,11 @@ def test_nan_in_the_particles_is_diagnosed_as_nan_through_run_case(tmp_path, mon
     import re
     m = re.search(r"for example particle (\d+) at .* m/s; not finite: ([a-z, ]+)\)", msg)
     assert m, msg
-    with np.load(out / "diagnostic.npz", allow_pickle=False) as d:
+    with np.load(RunFolder(out).diagnostic_path, allow_pickle=False) as d:
         order_id = int(m.group(1))
         assert not (np.isfinite(d["v"][order_id]).all() and np.isfinite(d["rho"][order_id]))
         assert d["suspect"][poisoned["id"]]
-    assert json.loads((out / "run.json").read_text())["status"] == "unstable"
+    assert RunFolder(out).manifest()["status"] == "unstable"
 
 
 CHILD_KERNEL = """
@@ -559,4 +560,4 @@ def test_a_run_that_failed_before_its_first_frame_does_not_block_its_rerun(tmp_p
     assert "feeding_plate_typo.stl" in capsys.readouterr().err
     case.write_text(good)
     assert main(args) == 0, capsys.readouterr().err
-    assert json.loads((out / "run.json").read_text())["status"].startswith("completed")
+    assert RunFolder(out).manifest()["status"].startswith("completed")

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from taichi_cast.post.colours import colour_map, particle_colours
+from taichi_cast.post.folder import RunFolder
 from taichi_cast.post.pictures import render_run
 from taichi_cast.post.render import BACKGROUND, Camera, Renderer
 
@@ -74,23 +75,23 @@ def test_a_run_renders_to_an_mp4_with_every_frame(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     # the run rendered by default: [render] modes, PNGs, ParaView, timings in run.json
-    import json
-    manifest = json.loads((out / "run.json").read_text())
+    run = RunFolder(out)
+    manifest = run.manifest()
     assert set(manifest["render"]["videos"]) == {"temperature", "fill"}
     assert manifest["render"]["videos"]["fill"]["bytes"] > 0
     # PNGs of the key frames only: water neither fills the box nor freezes, so the last alone
-    assert sorted(p.name for p in (out / "png_fill").iterdir()) == ["last.png"]
-    assert (out / "paraview" / "melt.pvd").exists()
+    assert sorted(p.name for p in run.png_dir("fill").iterdir()) == ["last.png"]
+    assert (run.paraview_dir / "melt.pvd").exists()
     info = render_run(out, "temperature", size=(160, 96), fps=10, png="all")
     assert info["frames"] == 5
     reader = iio.get_reader(info["video"])
     frames = [f for f in reader]
     assert len(frames) == 5 and frames[0].shape == (96, 160, 3)
-    first = iio.imread(out / "png_temperature" / "frame_00000.png")
+    first = iio.imread(run.frame_picture("temperature", 0))
     again = render_run(out, "speed", size=(160, 96), fps=10, out_name="again_speed")
     assert again["frames"] == 5
     render_run(out, "temperature", size=(160, 96), fps=10, out_name="again", png="all")
-    assert np.array_equal(first, iio.imread(out / "png_again" / "frame_00000.png"))
+    assert np.array_equal(first, iio.imread(run.frame_picture("again", 0)))
     with pytest.raises(ValueError, match="even"):
         Renderer(161, 96, 10)
     _check_paraview(out)
@@ -105,19 +106,20 @@ def _check_paraview(out):
     r = subprocess.run([sys.executable, "-m", "taichi_cast.cli", "render", str(out),
                         "--paraview", "--no-video"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    pvd = (out / "paraview" / "melt.pvd").read_text()
+    run = RunFolder(out)
+    pvd = (run.paraview_dir / "melt.pvd").read_text()
     files = re.findall(r'file="([^"]+)"', pvd)
     times = [float(t) for t in re.findall(r'timestep="([^"]+)"', pvd)]
     assert len(files) == 5 and times == sorted(times) and times[-1] == pytest.approx(0.02)
-    with np.load(sorted((out / "frames").glob("frame_*.npz"))[-1]) as f:
+    with np.load(run.frames()[-1]) as f:
         n_melt = int(np.isin(f["kind"], (0, 2, 3)).sum())
-    head = (out / "paraview" / files[-1]).read_bytes().split(b"<AppendedData")[0].decode()
+    head = (run.paraview_dir / files[-1]).read_bytes().split(b"<AppendedData")[0].decode()
     assert f'NumberOfPoints="{n_melt}"' in head
     names = dict(re.findall(r'Name="(\w+)"(?: NumberOfComponents="(\d)")?', head))
     for key in ("T", "fs", "p", "rho", "t_solid", "niyama", "entrapment"):
         assert names.get(key) == "", key          # a scalar: VTK's default of one component
     assert names["v"] == "3"
-    assert (out / "paraview" / "mould.pvd").exists()
+    assert (run.paraview_dir / "mould.pvd").exists()
 
 
 def test_render_cli_checks_its_input(tmp_path):

@@ -9,6 +9,7 @@ import pytest
 
 from conftest import MOULDS
 from physics_cases import dambreak_2d, pour_on_plate
+from taichi_cast.post.folder import FRAME_PATTERN, RunFolder
 from taichi_cast.simulation import Simulation
 
 SHIPPED = sorted(MOULDS.glob("*.toml"))
@@ -46,9 +47,10 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
              "--set", "output.fps=1000", "--set", "output.heat_frame_interval=0.001", "--quiet",
              "--no-render")
     assert r.returncode == 0, r.stderr
-    frames = sorted((out / "frames").glob("frame_*.npz"))
-    assert [f.name for f in frames] == ["frame_00000.npz", "frame_00001.npz", "frame_00002.npz"]
-    manifest = json.loads((out / "run.json").read_text())
+    run = RunFolder(out)
+    frames = sorted(run.frames_dir.glob(FRAME_PATTERN))
+    assert frames == [run.frame_path(k) for k in range(3)]
+    manifest = run.manifest()
     # a pour 2 ms in has not filled its mould, and says so
     pour = manifest["fill"].get("ended_by") is not None
     pct = f"{100 * manifest['fill']['fill_fraction']:.1f} %"
@@ -60,7 +62,7 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
     left = sum(o["mass_kg"] for o in manifest["outflow"].values())
     assert manifest["fluid_mass_final"] + left == pytest.approx(
         manifest["fluid_mass_initial"] + poured, rel=1e-9, abs=1e-12)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = run.summary()
     assert summary["case"] == manifest["case"] and summary["steps"] == manifest["steps"]
     if manifest["defects"]["analysed"]:
         assert set(summary["defect_flags"]) == {"misrun", "cold_shut", "entrapment"}
@@ -81,7 +83,7 @@ def test_every_shipped_case_runs_through_the_cli(case_file, tmp_path):
             assert f[key].shape == shape, key
         # liquid, wall, frozen, inlet buffer, vented, spilled
         assert set(np.unique(f["kind"])) <= {0, 1, 2, 3, 5, 6}
-    resolved = (out / "case.resolved.toml").read_text()
+    resolved = run.resolved_case_path.read_text()
     assert "sound_speed" in resolved and "wall_layers" in resolved
 
 
@@ -93,13 +95,14 @@ def test_casting_case_goes_heat_only_through_the_cli(tmp_path):
              "--set", "thermal.max_flow_time=0.01", "--set", "output.heat_frame_interval=1.0",
              "--quiet")
     assert r.returncode == 0, r.stderr
-    m = json.loads((out / "run.json").read_text())
+    run = RunFolder(out)
+    m = run.manifest()
     st = m["stages"]
     assert m["solidification"]["heat_only_since_s"] == pytest.approx(0.01, abs=1e-4)
     assert st["heat"]["steps"] > 0 and st["flow"]["steps"] > 0
     assert st["heat"]["mean_dt_s"] > 50 * st["flow"]["mean_dt_s"]
     assert abs(m["solidification"]["enthalpy"]["imbalance_relative"]) < 1e-6
-    frames = sorted((out / "frames").glob("frame_*.npz"))
+    frames = sorted(run.frames_dir.glob(FRAME_PATTERN))
     with np.load(frames[-1]) as f:
         assert float(f["t"]) == pytest.approx(4.0)
         melt = f["kind"] != 1
@@ -112,21 +115,22 @@ def test_quick_runs_a_case_coarse_and_short_with_every_output(tmp_path):
     r = _cli("run", str(MOULDS / "step_plate_pour_2d.toml"), "--quick", "--out", str(out),
              "--quiet")
     assert r.returncode == 0, r.stderr
-    import tomllib
-    resolved = tomllib.loads((out / "case.resolved.toml").read_text())
+    run = RunFolder(out)
+    resolved = run.resolved_case()
     assert resolved["sph"]["spacing"] == pytest.approx(0.003)          # twice the case's
-    m = json.loads((out / "run.json").read_text())
+    m = run.manifest()
     # 0.05 s of a pour that takes seconds: honest about it (issue 16)
     assert m["status"].startswith("completed (filled ")
     assert m["fill"]["ended_by"] == "end_time" and m["simulated_time"] == pytest.approx(0.05)
     assert m["frames"] >= 3 and m["fill"]["particles_emitted"] > 0
-    assert (out / "fill_map.npz").is_file()
-    assert len(list((out / "frames").glob("frame_*.npz"))) == m["frames"]
+    assert run.fill_map_path.is_file()
+    assert len(list(run.frames_dir.glob(FRAME_PATTERN))) == m["frames"]
     # every output, renders included: videos, result maps, history plot, ParaView series
-    for name in ("temperature.mp4", "fill.mp4", "result_maps.png", "history.png",
-                 "paraview/melt.pvd", "paraview/mould.pvd", "paraview/results.vtu",
-                 "summary.json"):
-        assert (out / name).is_file(), name
+    for path in (run.video_path("temperature"), run.video_path("fill"), run.result_maps_picture,
+                 run.history_picture, run.paraview_dir / "melt.pvd",
+                 run.paraview_dir / "mould.pvd", run.paraview_dir / "results.vtu",
+                 run.summary_path):
+        assert path.is_file(), path
     assert len(m["history"]["rows"]) == m["frames"]
     # the fill-time map runs downhill from the pour: melt reached first near the inlet
     from taichi_cast.post.results import particle_maps
@@ -144,8 +148,7 @@ def test_set_override_and_resolved_case(tmp_path):
     r = _cli("run", str(MOULDS / "hydrostatic_2d.toml"), "--out", str(out), "--end-time", "0.002",
              "--set", "sph.spacing=0.01", "--set", 'name="renamed"', "--quiet")
     assert r.returncode == 0, r.stderr
-    import tomllib
-    resolved = tomllib.loads((out / "case.resolved.toml").read_text())
+    resolved = RunFolder(out).resolved_case()
     assert resolved["sph"]["spacing"] == 0.01
     assert resolved["name"] == "renamed"
     assert resolved["sph"]["sound_speed"] > 0
@@ -173,11 +176,11 @@ def test_run_profile_times_every_kernel(tmp_path):
     r = _cli("run", str(MOULDS / "dambreak_2d.toml"), "--quick", "--end-time", "0.01",
              "--no-render", "--profile", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    prof = json.loads((out / "run.json").read_text())["profile"]
+    prof = RunFolder(out).manifest()["profile"]
     names = {row["kernel"] for row in prof}
     assert {"rates", "integrate", "equation_of_state"} <= names, names
     assert sum(row["share"] for row in prof) == pytest.approx(1.0)
-    steps = json.loads((out / "run.json").read_text())["steps"]
+    steps = RunFolder(out).manifest()["steps"]
     # one record per launch of each of the kernel's parallel loops (rates has two)
     calls = next(row for row in prof if row["kernel"] == "rates")["calls"]
     assert calls >= steps and calls % steps == 0

@@ -201,7 +201,7 @@ def test_the_casting_surface_carries_the_results(poured):
     # where the melt is: every vertex within the smoothing length h = 1.3 dx of a melt particle
     # (measured 1.05 dx at most, at the splashes: the colour field a few loose particles sum)
     from scipy.spatial import cKDTree
-    dx = float(poured.resolved_case()["sph"]["spacing"])
+    dx = poured.numbers().spacing
     dist, _ = cKDTree(snap["x"][melt]).query(mesh.points)
     assert dist.max() < 1.3 * dx
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from taichi_cast.errors import CaseError, TaichiCastError
+from taichi_cast.post.folder import RunFolder
 from taichi_cast.run.sweeps import grid, parse_vary, read_variants, sweep
 from taichi_cast.case.whatif import apply_change, changed, current_value
 
@@ -102,8 +103,8 @@ def test_sweep_cli_then_api_rerun_skips_done_variants(tmp_path):
     assert bad["status"].startswith("failed") and "particles would need" in bad["error"]
     assert "raise sph.spacing" in bad["error"]
     for row in (cold, hot):
-        folder = Path(row["folder"])
-        assert (folder / "summary.json").is_file() and (folder / "variant.toml").is_file()
+        folder = RunFolder(row["folder"])
+        assert folder.summary_path.is_file() and folder.variant_case_path.is_file()
         assert float(row["wall_s"]) > 0
     # the montage: both completed variants side by side, labelled, one colour scale
     import imageio.v2 as iio
@@ -171,14 +172,14 @@ def test_an_interrupted_variant_is_resumed_not_restarted(tmp_path):
     v = plan(TINY, [{"melt.temperature": 700}], tmp_path)[0]
     v.folder.mkdir(parents=True)
     rec = {"key": v.key, "status": "failed (interrupted)"}
-    (v.folder / "variant.json").write_text(json.dumps(rec))
+    run = RunFolder(v.folder)
+    run.variant_path.write_text(json.dumps(rec))
     assert not _interrupted_before(v)                  # no checkpoint yet
-    checkpoint.write(checkpoint.path_for(v.folder / "checkpoints", 3),
-                     {"format": checkpoint.FORMAT})
+    checkpoint.write(run.checkpoint_path(3), {"format": checkpoint.FORMAT})
     assert _interrupted_before(v)
-    (v.folder / "variant.json").write_text(json.dumps(dict(rec, key="other")))
+    run.variant_path.write_text(json.dumps(dict(rec, key="other")))
     assert not _interrupted_before(v)
-    (v.folder / "variant.json").write_text(json.dumps(dict(rec, status="failed")))
+    run.variant_path.write_text(json.dumps(dict(rec, status="failed")))
     assert not _interrupted_before(v)
 
 
@@ -199,7 +200,7 @@ def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path, killed_run_env):
            "--no-render", "--set", "end_time=0.06"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, env=killed_run_env)
-    first = out / "000_melt.temperature=680" / "frames" / "frame_00002.npz"
+    first = RunFolder(out / "000_melt.temperature=680").frame_path(2)
     t0 = time.time()
     while not first.exists():
         assert proc.poll() is None and time.time() - t0 < 120, proc.communicate()
@@ -214,6 +215,5 @@ def test_ctrl_c_stops_a_sweep_which_then_resumes(tmp_path, killed_run_env):
     assert r.returncode == 0, r.stderr
     rows = _csv(out / "sweep.csv")
     assert all(row["status"].startswith("completed") for row in rows)
-    resumed = [json.loads((Path(row["folder"]) / "run.json").read_text())["resumed"]
-               for row in rows]
+    resumed = [RunFolder(row["folder"]).manifest()["resumed"] for row in rows]
     assert any(x is not None and x["frame"] >= 2 for x in resumed)

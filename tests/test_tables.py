@@ -104,7 +104,7 @@ def cooled():
 
 def test_the_solver_reads_the_nodes_as_numpy_does_and_conserves_enthalpy(cooled):
     sim, snap = cooled["tables"]["sim"], cooled["tables"]["snap"]
-    for k, law in enumerate(sim.laws):
+    for k, law in enumerate(sim.res.materials.laws):
         sel = snap["material"] == k
         T, fs = temperature_and_solid_fraction(law, snap["H"][sel])
         assert np.allclose(snap["T"][sel], T, atol=2e-4 * np.abs(T).max())   # f32 T
@@ -112,7 +112,7 @@ def test_the_solver_reads_the_nodes_as_numpy_does_and_conserves_enthalpy(cooled)
     # all solid at 1.68 s (1.40 s with the constant law: the table's latent heat is 448 kJ/kg,
     # the constant law's 389), enthalpy conserved within 1e-6 of what left through the die
     assert np.all(snap["fs"][np.isin(snap["kind"], MELT_KINDS)] == 1.0)
-    bal = sim.enthalpy_balance()
+    bal = sim.reports.enthalpy_balance()
     assert abs(bal["imbalance_J"]) < 1e-6 * abs(bal["through_exterior_J"])
 
 

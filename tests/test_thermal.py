@@ -53,17 +53,17 @@ def test_pure_metal_plateau():
 def test_device_inversion_matches_numpy():
     """The Taichi H -> (T, f_s) inversion equals the numpy one for melt and mould."""
     sim = Simulation(pour_on_plate())
-    mat = sim.props.material.to_numpy()
+    mat = sim.fields.props.material.to_numpy()
     rng = np.random.default_rng(3)
     H = np.empty(sim.n)
-    for k, law in enumerate(sim.laws):
+    for k, law in enumerate(sim.res.materials.laws):
         sel = mat == k
         T = rng.uniform(20.0, 900.0, sel.sum())
         H[sel] = enthalpy(law, T)
-    sim.state.H.from_numpy(H)
+    sim.fields.state.H.from_numpy(H)
     sim.thermal.update_phase(sim.n)
-    T_dev, fs_dev = sim.state.T.to_numpy(), sim.state.fs.to_numpy()
-    for k, law in enumerate(sim.laws):
+    T_dev, fs_dev = sim.fields.state.T.to_numpy(), sim.fields.state.fs.to_numpy()
+    for k, law in enumerate(sim.res.materials.laws):
         sel = mat == k
         T_ref, fs_ref = temperature_and_solid_fraction(law, H[sel])
         np.testing.assert_allclose(T_dev[sel], T_ref, rtol=1e-6, atol=1e-3)
@@ -172,11 +172,11 @@ def test_insulated_box_conserves_enthalpy():
     sim = Simulation(pour_on_plate(end_time=0.15))
     melt0 = None
     sim.run()
-    bal = sim.enthalpy_balance()
+    bal = sim.reports.enthalpy_balance()
     snap = sim.snapshot()
     melt = snap["kind"] != WALL
     given = float(np.sum(snap["mass"][melt] * (
-        enthalpy(sim.laws[0], np.full(melt.sum(), 620.0)) - snap["H"][melt])))
+        enthalpy(sim.res.materials.laws[0], np.full(melt.sum(), 620.0)) - snap["H"][melt])))
     print(f"enthalpy: imbalance {bal['imbalance_relative']:.2e} of the total, "
           f"{abs(bal['imbalance_J']) / given:.2e} of the {given:.4g} J/m the melt gave up")
     assert given > 0 and np.sum(snap["kind"] == FROZEN) > 0
@@ -223,7 +223,7 @@ def test_the_mould_on_its_own_cadence_gives_the_heat_flow_of_every_pass():
     assert abs(a["T"][melt].mean() - b["T"][melt].mean()) < 0.1
     assert abs(a["T"][die].max() - b["T"][die].max()) < 2.0
     for sim in (split, every):
-        assert abs(sim.enthalpy_balance()["imbalance_relative"]) < 1e-8
+        assert abs(sim.reports.enthalpy_balance()["imbalance_relative"]) < 1e-8
 
 
 # ------------------------------------------------------------------ freezing
@@ -257,7 +257,7 @@ def test_melt_freezes_on_cold_plate_and_stops():
     fronts = [f["x"][f["kind"] != WALL, 0].max() for f in frames]
     assert fronts[-1] - fronts[-11] < sim.res.dx
     # mass is unchanged by freezing
-    assert sim.fluid_mass() == pytest.approx(sim.initial_mass, rel=1e-6)
+    assert sim.reports.fluid_mass() == pytest.approx(sim.initial_mass, rel=1e-6)
 
 
 def test_convection_exterior_loses_h_area_dT():
@@ -279,7 +279,7 @@ def test_convection_exterior_loses_h_area_dT():
     sim.run()
     perimeter = 2 * (W + 2 * layers * dx) + 2 * (Hh + 2 * layers * dx)
     expected = -15.0 * perimeter * (300.0 - 20.0) * sim.t
-    bal = sim.enthalpy_balance()
+    bal = sim.reports.enthalpy_balance()
     # the outer layer cools by a fraction of a kelvin in 2 s, so the flux stays within 0.5 %
     assert bal["through_exterior_J"] == pytest.approx(expected, rel=5e-3)
     assert abs(bal["imbalance_J"]) < 1e-6 * abs(expected) + 1e-9 * abs(bal["initial_J"])
@@ -299,12 +299,12 @@ def test_heat_only_stage_starts_when_the_melt_rests(moving):
         "thermal": base.thermal.model_copy(update={"rest_time": 0.05})})
     sim = Simulation(case)
     sim.run()
-    stats = sim.stage_stats()
+    stats = sim.reports.stage_stats()
     if moving:
-        assert sim.heat_only_since is None and stats["heat"]["steps"] == 0
+        assert sim.stage_state.heat_only_since is None and stats["heat"]["steps"] == 0
     else:
-        assert sim.heat_only_since == pytest.approx(0.05, abs=0.01)
-        assert "at rest" in sim.heat_only_reason
+        assert sim.stage_state.heat_only_since == pytest.approx(0.05, abs=0.01)
+        assert "at rest" in sim.stage_state.heat_only_reason
         assert stats["heat"]["mean_dt_s"] > 20 * stats["flow"]["mean_dt_s"]
         # the warm mould heated the water
         snap = sim.snapshot()
@@ -340,7 +340,7 @@ def test_a_critical_solid_fraction_past_the_packing_runs(fs_crit):
     assert np.isfinite(snap["x"]).all() and np.isfinite(snap["v"]).all()
     flowing = snap["kind"] == FLUID
     assert snap["fs"][flowing].max() > KD_PACKING         # the cap was needed, and held
-    mu = sim.work.mu.to_numpy()[: sim.n_active]
+    mu = sim.fields.work.mu.to_numpy()[: sim.n_active]
     # the capped suspension viscosity, plus the artificial viscosity's equivalent (eq. 17)
     top = (a356.viscosity * (1 - KD_FS_CAP / KD_PACKING) ** (-KD_EXPONENT)
            + sim.res.materials.mu_art[0])
@@ -358,6 +358,7 @@ def test_the_interface_coefficient_defaults_by_mould_material(tmp_path):
     its liquidus for the first 20 ms on the coated-die 1135 W/m2K, where perfect contact chills
     the first melt deep into its mushy range."""
     from taichi_cast.case import case_from_dict, load_case
+    from taichi_cast.post.folder import RunFolder
     from taichi_cast.run.runner import run_case
     from taichi_cast.setup.resolve import resolve
 
@@ -384,10 +385,10 @@ def test_the_interface_coefficient_defaults_by_mould_material(tmp_path):
     for htc in (None, "perfect"):
         out = tmp_path / str(htc)
         run_case(pour_on_plate(end_time=0.02, interface_htc=htc), out, quiet=True, render=False)
-        frame = sorted((out / "frames").glob("frame_*.npz"))[-1]
+        frame = RunFolder(out).frames()[-1]
         with np.load(frame, allow_pickle=False) as f:
             lows[htc] = float(f["T"][np.isin(f["kind"], [FLUID, FROZEN])].min())
-        resolved = load_case(out / "case.resolved.toml")
+        resolved = load_case(RunFolder(out).resolved_case_path)
         assert resolved.mould.interface_htc == (1135.0 if htc is None else "perfect")
         assert resolved.thermal.free_surface_loss is True      # unset: on, as heat is computed
     # through 1135 W/m2K about q = h dT = 6.8e5 W/m2 leaves the melt: over 20 ms that is some

@@ -1,12 +1,11 @@
 """The melt's own viscosity plus the Smagorinsky eddy viscosity (issue 15, item 1): the strain rate
 the kernels gather, the eddy viscosity it gives, and what run.json reports of it."""
-import json
-
 import numpy as np
 import pytest
 
 from taichi_cast.case import case_from_dict, load_case, quick_case
 from taichi_cast.kinds import FLUID
+from taichi_cast.post.folder import RunFolder
 from taichi_cast.setup.resolve import resolve
 from taichi_cast.simulation import Simulation
 
@@ -93,13 +92,13 @@ def test_run_json_viscosity_ratio_of_the_shipped_dam_break(tmp_path):
     from taichi_cast import run_case
     case = quick_case(load_case(MOULDS / "dambreak_2d.toml"))
     run_case(case, tmp_path / "o", quiet=True, render=False)
-    got = json.loads((tmp_path / "o" / "run.json").read_text())["numerics"]["viscosity_ratio"]
+    got = RunFolder(tmp_path / "o").manifest()["numerics"]["viscosity_ratio"]
     assert 0.2 < got["mean"] < 20 and got["samples"] > 1000
     assert got["p95"] <= got["max"]
     old = case.model_copy(update={"sph": case.sph.model_copy(
         update={"artificial_viscosity": 0.02, "turbulence": "none"})})
     run_case(old, tmp_path / "a", quiet=True, render=False)
-    got = json.loads((tmp_path / "a" / "run.json").read_text())["numerics"]["viscosity_ratio"]
+    got = RunFolder(tmp_path / "a").manifest()["numerics"]["viscosity_ratio"]
     mt = resolve(old).materials
     want = mt.mu_art[0] / mt.mu[0]
     assert want > 50

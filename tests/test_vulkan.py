@@ -26,6 +26,7 @@ import pytest
 
 from conftest import MOULDS
 from taichi_cast.kinds import FLUID, WALL
+from taichi_cast.post.folder import RunFolder
 
 CHECK_VULKAN = ("import sys\nfrom taichi_cast import runtime\nfrom taichi_cast.errors import "
                 "TaichiCastError\ntry:\n    runtime.init('vulkan')\nexcept TaichiCastError as e:\n"
@@ -83,8 +84,8 @@ def _run_both(tmp_path_factory, name, case, *extra):
         out = tmp_path_factory.mktemp(f"{name}_{arch}") / "out"
         r = _cli("run", str(case), "--arch", arch, "--out", str(out), "--quiet", *extra)
         assert r.returncode == 0, f"{arch}: {r.stderr[-2000:]}"
-        frames = sorted((out / "frames").glob("frame_*.npz"))
-        runs[arch] = (out, json.loads((out / "run.json").read_text()), dict(np.load(frames[-1])))
+        run = RunFolder(out)
+        runs[arch] = (out, run.manifest(), dict(np.load(run.frames()[-1])))
     return runs
 
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,17 @@ VARIANT = "variant.json"
 RUN_LOG = "run.log"
 # the frames that get a PNG of their own by default ([render] png = "key"; RunFolder.key_frames)
 KEY_FRAMES = ("end_of_fill", "mid_solidification", "last")
+# the numbered files: frames/frame_00012.npz, png_<mode>/frame_00012.png ([render] png = "all"),
+# checkpoints/checkpoint_00012.npz and format 1's checkpoint_00012.ckpt (never read, refused)
+FRAME_PATTERN = "frame_*.npz"
+FRAME_PICTURE_PATTERN = "frame_*.png"
+CHECKPOINT_PATTERN = "checkpoint_*.npz"
+LEGACY_CHECKPOINT_PATTERN = "checkpoint_*.ckpt"
+CHECKPOINT_TEMPLATE = "checkpoint_NNNNN.npz"     # a checkpoint's name, for messages
+PNG_PATTERN = "png_*"
+VIDEO_PATTERN = "*.mp4"
+# sph.smoothing_ratio of a resolved case written before it was filled in (the case's default)
+DEFAULT_SMOOTHING_RATIO = 1.3
 
 # what a run writes into its folder: cleared by --overwrite (nothing else there is touched,
 # except the videos and PNG folders, <mode>.mp4 and png_<mode>/)
@@ -103,9 +115,42 @@ def load_npz(path: str | Path) -> dict:
         return {k: z[k] for k in z.files}
 
 
+def frame_stem(k: int) -> str:
+    """12 -> frame_00012: the name, less its suffix, of frame 12 and of its picture."""
+    return f"frame_{k:05d}"
+
+
+def checkpoint_name(frame: int) -> str:
+    """12 -> checkpoint_00012.npz: the checkpoint taken at frame number 12."""
+    return f"checkpoint_{frame:05d}.npz"
+
+
+def legacy_checkpoint_name(frame: int) -> str:
+    """12 -> checkpoint_00012.ckpt: format 1's name for it (a pickle: never read, refused)."""
+    return f"checkpoint_{frame:05d}.ckpt"
+
+
 def frame_index(path: str | Path) -> int:
-    """frames/frame_00012.npz -> 12."""
+    """frames/frame_00012.npz -> 12 (and checkpoint_00012.npz, frame_00012.png)."""
     return int(Path(path).stem.split("_")[1])
+
+
+@dataclass(frozen=True)
+class ResolvedNumbers:
+    """What the pictures read back from case.resolved.toml, typed: the case's name, its dim,
+    the particle spacing dx (m) and sph.smoothing_ratio (h = ratio * dx)."""
+    name: str
+    dim: int
+    spacing: float
+    smoothing_ratio: float
+
+    @classmethod
+    def of(cls, case: dict) -> "ResolvedNumbers":
+        """From the resolved case as a dict (RunFolder.resolved_case)."""
+        sph = case["sph"]
+        return cls(name=str(case.get("name", "")), dim=int(case.get("dim", 3)),
+                   spacing=float(sph["spacing"]),
+                   smoothing_ratio=float(sph.get("smoothing_ratio", DEFAULT_SMOOTHING_RATIO)))
 
 
 class RunFolder:
@@ -198,13 +243,21 @@ class RunFolder:
         return self.path / RUN_LOG
 
     def frame_path(self, k: int) -> Path:
-        return self.frames_dir / f"frame_{k:05d}.npz"
+        return self.frames_dir / f"{frame_stem(k)}.npz"
+
+    def checkpoint_path(self, frame: int) -> Path:
+        """checkpoints/checkpoint_00012.npz: the checkpoint taken at frame number `frame`."""
+        return self.checkpoints_dir / checkpoint_name(frame)
 
     def video_path(self, mode: str) -> Path:
         return self.path / f"{mode}.mp4"
 
     def png_dir(self, mode: str) -> Path:
         return self.path / f"png_{mode}"
+
+    def frame_picture(self, mode: str, k: int) -> Path:
+        """png_<mode>/frame_00012.png: frame 12's picture ([render] png = "all")."""
+        return self.png_dir(mode) / f"{frame_stem(k)}.png"
 
     # ---------------------------------------------------------------- what is there
     def is_run(self) -> bool:
@@ -222,7 +275,19 @@ class RunFolder:
 
     def frames(self) -> list[Path]:
         """The frame files, in order (not a temporary one left by a crash while writing)."""
-        return sorted(p for p in self.frames_dir.glob("frame_*.npz") if ".tmp" not in p.name)
+        return sorted(p for p in self.frames_dir.glob(FRAME_PATTERN) if ".tmp" not in p.name)
+
+    def checkpoints(self) -> list[Path]:
+        """The checkpoint files (format 2), oldest first."""
+        return sorted(self.checkpoints_dir.glob(CHECKPOINT_PATTERN))
+
+    def legacy_checkpoints(self) -> list[Path]:
+        """Checkpoints of format 1 (checkpoint_*.ckpt: a pickle, never read)."""
+        return sorted(self.checkpoints_dir.glob(LEGACY_CHECKPOINT_PATTERN))
+
+    def pictures(self, mode: str) -> list[Path]:
+        """png_<mode>/frame_00000.png ...: every frame's picture ([render] png = "all")."""
+        return sorted(self.png_dir(mode).glob(FRAME_PICTURE_PATTERN))
 
     def has_frames(self) -> bool:
         return bool(self.frames()) if self.frames_dir.is_dir() else False
@@ -316,6 +381,10 @@ class RunFolder:
         from ..case import tomllib
         return tomllib.loads(self.resolved_case_path.read_text())
 
+    def numbers(self) -> ResolvedNumbers:
+        """The resolved case's name, dim, spacing and smoothing ratio, typed (ResolvedNumbers)."""
+        return ResolvedNumbers.of(self.resolved_case())
+
     def fill_map(self) -> dict:
         """origin, dx (a float), cavity, arrival."""
         fm = load_npz(self.fill_map_path)
@@ -377,12 +446,12 @@ class RunFolder:
                 shutil.rmtree(target)
             elif target.exists():
                 target.unlink()
-        for old in list(self.path.glob("png_*")) + list(self.path.glob("*.mp4")):
+        for old in list(self.path.glob(PNG_PATTERN)) + list(self.path.glob(VIDEO_PATTERN)):
             shutil.rmtree(old) if old.is_dir() else old.unlink()
 
     def remove_frames_after(self, k: int | None):
         """Delete the frames after number k (all of them when k is None) and any temporary
         frame file left by a crash."""
-        for old in self.frames_dir.glob("frame_*.npz"):
+        for old in self.frames_dir.glob(FRAME_PATTERN):
             if ".tmp" in old.name or k is None or frame_index(old) > k:
                 old.unlink()

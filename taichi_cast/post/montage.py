@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .folder import RunFolder
+from .folder import ResolvedNumbers, RunFolder
 
 
 def _tile_label(img: np.ndarray, lines: list[str]) -> np.ndarray:
@@ -43,7 +43,8 @@ def make_montage(folders: list[Path], labels: list[dict], out: Path, mode: str =
         case = run.resolved_case()
         first = run.read_frame(frames[0])
         fill_map = run.fill_map() if mode == "fill" else None
-        runs.append({"run": run, "frames": frames, "times": run.frame_times(), "case": case,
+        runs.append({"run": run, "frames": frames, "times": run.frame_times(),
+                     "numbers": ResolvedNumbers.of(case),
                      "first": first, "n_max": max(len(first["kind"]), run.frame_size(-1)),
                      "fill_map": fill_map, "scale": scale_for(mode, folder, first, case)})
     # one colour scale for all: the coldest start to the hottest melt (or the latest arrival)
@@ -66,7 +67,7 @@ def make_montage(folders: list[Path], labels: list[dict], out: Path, mode: str =
 
     def tile(r, k) -> np.ndarray:
         return render_snapshot(ren, r["run"].read_frame(r["frames"][k]), mode, scale, lut, cam,
-                               0.5 * float(r["case"]["sph"]["spacing"]), r["fill_map"],
+                               0.5 * r["numbers"].spacing, r["fill_map"],
                                centre=0.5 * (lo + hi))
 
     # the montage's clock: the frames of the longest run, thinned to max_frames

@@ -23,7 +23,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..kinds import MELT_KINDS, WALL
-from .folder import RunFolder, atomic_write_bytes
+from .folder import FRAME_PATTERN, RunFolder, atomic_write_bytes
 
 SKIP = {"t", "x"}
 VTK_TYPES = {np.dtype(np.float32): "Float32", np.dtype(np.float64): "Float64",
@@ -118,7 +118,7 @@ def export_run(run_dir) -> dict:
     run = RunFolder(run_dir)
     frames = run.frames()
     if not frames:
-        raise FileNotFoundError(f"{run.frames_dir} holds no frame_*.npz: run the case first")
+        raise FileNotFoundError(f"{run.frames_dir} holds no {FRAME_PATTERN}: run the case first")
     out = run.paraview_dir
     out.mkdir(exist_ok=True)
     series = {name: VtkGroup(str(out / name)) for name in ("melt", "mould")}

@@ -163,7 +163,7 @@ class VideoWriter:
         import imageio.v2 as iio
         from pathlib import Path
 
-        from .folder import KEY_FRAMES
+        from .folder import FRAME_PICTURE_PATTERN, KEY_FRAMES
         self.path = Path(path)
         self.png_dir = Path(png_dir) if png_dir else None
         self.png_names = png_names
@@ -172,7 +172,7 @@ class VideoWriter:
             self.png_dir.mkdir(parents=True, exist_ok=True)
             # the PNGs of an earlier render (every frame, or other key frames) would pass for
             # this one's
-            for old in [*self.png_dir.glob("frame_*.png"),
+            for old in [*self.png_dir.glob(FRAME_PICTURE_PATTERN),
                         *(self.png_dir / f"{n}.png" for n in KEY_FRAMES)]:
                 old.unlink(missing_ok=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -187,7 +187,9 @@ class VideoWriter:
     def add(self, img: np.ndarray):
         if self.png_dir:
             import imageio.v2 as iio
-            names = ([f"frame_{self.frames:05d}"] if self.png_names is None
+
+            from .folder import frame_stem
+            names = ([frame_stem(self.frames)] if self.png_names is None
                      else self.png_names.get(self.frames, []))
             for name in names:
                 iio.imwrite(self.png_dir / f"{name}.png", img)
@@ -270,14 +272,15 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     'surface' or 'auto' (choose_style)."""
     import time
 
-    from .folder import RunFolder
+    from .folder import FRAME_PATTERN, ResolvedNumbers, RunFolder
 
     run = RunFolder(run_dir)
     frames = run.frames()
     if not frames:
-        raise FileNotFoundError(f"{run.frames_dir} holds no frame_*.npz: run the case first "
+        raise FileNotFoundError(f"{run.frames_dir} holds no {FRAME_PATTERN}: run the case first "
                                 f"(taichi-cast run CASE --out {run.path})")
     case = run.resolved_case()
+    numbers = ResolvedNumbers.of(case)
     manifest = run.manifest()
     first = run.read_frame(frames[0])
     dim = first["x"].shape[1]
@@ -293,7 +296,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
         cam = camera_preset(camera if dim == 3 else "front", lo, hi, w / h, dim)
     n_max = max(len(first["kind"]), run.frame_size(-1))     # a pour only adds particles
     ren = Renderer(w, h, n_max, arch=arch)
-    dx = float(case["sph"]["spacing"])
+    dx = numbers.spacing
     from .outline import casting_outline
     outline = casting_outline(case)
     name = out_name or mode
@@ -307,7 +310,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
     fps = playback_fps(fps, len(frames))
     writer = VideoWriter(run.video_path(name), fps, run.png_dir(name) if png != "none" else None,
                          names if png == "key" else None)
-    ratio = float(case["sph"].get("smoothing_ratio", 1.3))
+    ratio = numbers.smoothing_ratio
     centre = 0.5 * (lo + hi)
     style, reason = choose_style(style, ren, run.read_frame(frames[-1]), mode, scale, lut, cam,
                                  dx, ratio, fill_map, clip, centre)
@@ -320,7 +323,7 @@ def render_run(run_dir, mode: str = "temperature", camera="iso", size=(1280, 720
             img = render_snapshot(ren, snap, mode, scale, lut, cam, 0.5 * dx, fill_map, clip,
                                   centre=centre, style=style, smoothing_ratio=ratio,
                                   timings=timings, outline=outline)
-            lines = frame_lines(case["name"], float(snap["t"]), fill)
+            lines = frame_lines(numbers.name, float(snap["t"]), fill)
             writer.add(overlay(img, lines, scale, lut, LABELS[mode]))
     finally:
         writer.close()

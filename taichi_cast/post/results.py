@@ -293,7 +293,7 @@ def solidification_view(run_dir, picture=None, size=(1280, 720), arch="cpu") -> 
     cols[kind == WALL] = 0.62
     case = run.manifest()["case"]
     ren = Renderer(w, h, int(keep.sum()), arch=arch)
-    dx = float(run.resolved_case()["sph"]["spacing"])
+    dx = run.numbers().spacing
     img = ren.render(pts[keep], cols[keep], 0.5 * dx, cam)
     img = overlay(img, [case, "solid at (s from the start)"], scale, lut, "t solid (s)")
     import imageio.v2 as iio
@@ -322,9 +322,8 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
     maps = particle_maps(run.path)
     if not len(maps["x"]):
         return None
-    case = run.resolved_case()
-    dx = float(case["sph"]["spacing"])
-    ratio = float(case["sph"].get("smoothing_ratio", 1.3))
+    case = run.numbers()
+    dx, ratio = case.spacing, case.smoothing_ratio
     panels = [("fill_time", "fill time (s)", "viridis"), ("t_solid", "t solid (s)", "magma")]
     values = {}
     for key, _, _ in panels:
@@ -359,7 +358,7 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
             cam = Camera(eye=tuple(centre + dist * direction), target=tuple(centre))
             img = ren.render(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, cam,
                              mesh=(surf.vertices, surf.triangles, colours, surf.normals))
-            lines = [f"{case['name']}: {label}", f"casting surface, {view}"]
+            lines = [f"{case.name}: {label}", f"casting surface, {view}"]
             if not np.isfinite(v).any():
                 lines.append("not reached in this run")
             if key == "t_solid" and last:

@@ -204,20 +204,20 @@ def export_surfaces(run_dir, fmt: str = "vtk") -> dict:
     """Every frame's melt surface of a 3D run as <run_dir>/surface/melt_NNNNN.<fmt>, and for VTK
     the series surface/melt.pvd (ParaView opens it with the frames' times)."""
     import time
-    from .folder import RunFolder
+    from .folder import FRAME_PATTERN, RunFolder
     if fmt not in MESH_FORMATS:
         raise ValueError(f"surface format '{fmt}' is unknown: choose one of "
                          f"{', '.join(MESH_FORMATS)}")
     run = RunFolder(run_dir)
     frames = run.frames()
     if not frames:
-        raise FileNotFoundError(f"{run.frames_dir} holds no frame_*.npz: run the case first")
+        raise FileNotFoundError(f"{run.frames_dir} holds no {FRAME_PATTERN}: run the case first")
     first = run.read_frame(frames[0], keys=("x",))
     if first["x"].shape[1] != 3:
         raise ValueError("surface meshes are for 3D runs; a 2D run's melt is the section "
                          "itself (the ParaView series in paraview/ holds it)")
-    case = run.resolved_case()
-    dx, ratio = float(case["sph"]["spacing"]), float(case["sph"].get("smoothing_ratio", 1.3))
+    case = run.numbers()
+    dx, ratio = case.spacing, case.smoothing_ratio
     fill_map = run.fill_map()
     out = run.surface_dir
     out.mkdir(parents=True, exist_ok=True)
@@ -262,10 +262,9 @@ def casting_surface(run_dir) -> str | None:
     snap = run.frame(-1)
     if snap["x"].shape[1] != 3:
         return None
-    case = run.resolved_case()
+    case = run.numbers()
     try:
-        surf = _melt_surface(snap, float(case["sph"]["spacing"]),
-                             float(case["sph"].get("smoothing_ratio", 1.3)), run.fill_map())
+        surf = _melt_surface(snap, case.spacing, case.smoothing_ratio, run.fill_map())
     except SurfaceError:
         return None
     if surf.empty:

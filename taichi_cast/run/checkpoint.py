@@ -47,13 +47,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..post.folder import (CHECKPOINT_PATTERN, CHECKPOINT_TEMPLATE, LEGACY_CHECKPOINT_PATTERN,
+                           checkpoint_name)
+
 MAGIC = "TCCKPT02"
 FORMAT = 2
 KEEP = 2
 LEGACY_MAGIC = b"TCCKPT01"
 META = "checkpoint.json"
 _HEX = 64                                        # the SHA-256, in hex, as the zip's comment
-_PATTERN = "checkpoint_*.npz"
 _SKIP_MODULES = ("taichi_cast.setup", "taichi_cast.case")
 _MAX_DEPTH = 16
 
@@ -380,7 +382,7 @@ def _decode(v, arrays: dict):
 # ------------------------------------------------------------------ files
 def path_for(folder: Path, frame: int) -> Path:
     """The file of the checkpoint taken at frame number `frame`."""
-    return Path(folder) / f"checkpoint_{frame:05d}.npz"
+    return Path(folder) / checkpoint_name(frame)
 
 
 def write(path: Path, payload: dict):
@@ -456,7 +458,7 @@ def read(path: Path) -> dict | None:
 
 
 def checkpoints(folder: Path) -> list[Path]:
-    return sorted(Path(folder).glob(_PATTERN))
+    return sorted(Path(folder).glob(CHECKPOINT_PATTERN))
 
 
 def latest(folder: Path) -> tuple[Path, dict, list[Path]] | None:
@@ -472,7 +474,7 @@ def latest(folder: Path) -> tuple[Path, dict, list[Path]] | None:
 
 def legacy(folder: Path) -> list[Path]:
     """Checkpoints of format 1 (checkpoint_*.ckpt: a pickle, never read)."""
-    return sorted(Path(folder).glob("checkpoint_*.ckpt"))
+    return sorted(Path(folder).glob(LEGACY_CHECKPOINT_PATTERN))
 
 
 def legacy_refusal(folder: Path) -> str | None:
@@ -492,7 +494,7 @@ def legacy_refusal(folder: Path) -> str | None:
     return (f"--resume: '{folder}' holds only checkpoints of an older taichi_cast "
             f"({', '.join(p.name for p in old)}: format 1, {what}). This version does not read "
             f"them: loading a pickle can run any code, so checkpoints are now arrays and JSON "
-            f"(checkpoint_NNNNN.npz). That run cannot be continued: run it again with "
+            f"({CHECKPOINT_TEMPLATE}). That run cannot be continued: run it again with "
             f"--overwrite.")
 
 

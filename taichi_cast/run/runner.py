@@ -8,9 +8,12 @@ fill_map.npz, run.json and summary.json with the summaries, whatever way the run
 """
 from __future__ import annotations
 
-import os
+import errno
+import hashlib
 import platform
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,8 +23,11 @@ from ..version import __version__
 from ..case import Case, dump_case
 from ..case.models import INTERFACE_TABLES
 from ..errors import InstabilityError, RunInterrupted, TaichiCastError
+from ..kinds import KIND_NAMES, MELT_KINDS
 from ..post.folder import RunFolder
 from ..post.results import history_row
+from . import checkpoint as ckpt
+from .progress import Progress
 
 
 def versions() -> dict:
@@ -91,54 +97,7 @@ def _feeding_headline(manifest: dict) -> dict | None:
     return {"analysed": True, **headline(report)}
 
 
-def render_outputs(case: Case, out: Path, arch: str = "cpu", quiet: bool = False) -> dict:
-    """The case's [render]: one video (and PNGs) per colour mode, the result pictures and the
-    ParaView series, from the frames just written; timings and file sizes for run.json."""
-    from ..post.pictures import render_run
-    r = case.render
-    done = {"videos": {}, "paraview": None}
-    t0 = time.perf_counter()
-    camera = r.camera
-    if camera == "custom":
-        from ..post.render import Camera
-        camera = Camera(eye=tuple(r.eye), target=tuple(r.target), up=tuple(r.up),
-                        fov_deg=r.fov_deg)
-    for mode in dict.fromkeys(r.modes):
-        info = render_run(out, mode, camera=camera, size=tuple(r.size), fps=r.fps, png=r.png,
-                          arch=arch, clip=r.clip, style=r.style)
-        info["bytes"] = os.path.getsize(info["video"])
-        done["videos"][mode] = info
-        if not quiet:
-            print(f"taichi-cast: {info['video']}: {info['frames']} frames, "
-                  f"{info['ms_per_frame']:.0f} ms per frame, the melt as {info['style']} "
-                  f"({info['style_reason']})", file=sys.stderr)
-    from ..post.results import (history_plot, porosity_maps, result_maps, solidification_view,
-                                surface_maps)
-    done["pictures"] = [result_maps(out), history_plot(out)]
-    porosity = porosity_maps(out)                   # after the feeding analysis; else None
-    if porosity:
-        done["pictures"].append(porosity)
-    for view in (solidification_view(out, size=tuple(r.size), arch=arch),
-                 surface_maps(out, size=tuple(r.size), arch=arch)):
-        if view:
-            done["pictures"].append(view)
-    from ..post.surface import casting_surface, export_surfaces
-    done["casting_surface"] = casting_surface(out)          # 3D runs; None in 2D
-    if r.surface_mesh and done["casting_surface"]:
-        done["surfaces"] = export_surfaces(out, r.surface_format)
-    if r.paraview:
-        from ..post.paraview import export_run
-        t1 = time.perf_counter()
-        info = export_run(out)
-        info["seconds"] = time.perf_counter() - t1
-        info["bytes"] = sum(p.stat().st_size for p in Path(info["folder"]).iterdir())
-        done["paraview"] = info
-    done["seconds"] = time.perf_counter() - t0
-    return done
-
-
 def _sha256(path) -> str:
-    import hashlib
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -147,7 +106,6 @@ def _sha256(path) -> str:
 
 
 def case_hash(case: Case) -> str:
-    import hashlib
     return hashlib.sha256(dump_case(case).encode()).hexdigest()
 
 
@@ -159,15 +117,12 @@ class _Signals:
         self._old = {}
 
     def __enter__(self):
-        import signal
-        import threading
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old[sig] = signal.signal(sig, self._handle)
         return self
 
     def _handle(self, signum, frame):
-        import signal
         if self.received is not None:           # asked twice: no more waiting
             signal.signal(signum, signal.SIG_DFL)
             raise KeyboardInterrupt
@@ -176,14 +131,12 @@ class _Signals:
               f"frame, then a checkpoint (send it again to stop at once)", file=sys.stderr)
 
     def __exit__(self, *exc):
-        import signal
         for sig, old in self._old.items():
             signal.signal(sig, old)
         return False
 
 
 def _disk_error(err: OSError, out: Path) -> TaichiCastError:
-    import errno
     if err.errno == errno.ENOSPC:
         return TaichiCastError(
             f"the disk holding '{out}' is full ({err.filename or 'while writing'}): the run "
@@ -251,7 +204,6 @@ class RunRecorder:
     def prepare(self, overwrite: bool = False, resume: bool = False):
         """Create the folder; refuse to replace a run unless overwrite or resume; with resume,
         find the newest valid checkpoint of this very case; drop the frames after it."""
-        from . import checkpoint as ckpt
         folder, out = self.folder, self.out
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -296,8 +248,6 @@ class RunRecorder:
     def start(self, sim, setup_s: float):
         """Put the checkpointed state back (on a resume), write case.resolved.toml and the
         initial manifest, open the progress bar and start the clocks."""
-        from . import checkpoint as ckpt
-        from ..kinds import KIND_NAMES
         self.sim = sim
         case, res = self.case, sim.res
         if self.resumed is not None:
@@ -322,15 +272,15 @@ class RunRecorder:
             "case_sha256": self.digest, "stl_sha256": stls,
             # nothing in a run is random: the same case on the same arch gives the same frames
             "seed": None, "random_numbers": "none drawn",
-            "particles": sim.counts(), "materials": sim.material_names,
+            "particles": sim.reports.counts(), "materials": sim.res.materials.names,
             "kind_codes": {str(k): name for k, name in KIND_NAMES.items()},
             "resolved": {"h0": res.h0, "support_radius": res.support,
                          "sound_speed": res.sound_speed, "wall_layers": res.wall_layers,
-                         "thermal_active": sim.thermal_active, "heat_every": sim.heat_every,
+                         "thermal_active": sim.res.thermal_active, "heat_every": sim.res.heat_every,
                          # conduction passes per pass of the mould's pairs among themselves
                          "mould_passes": res.mould_passes,
-                         "diffusion_dt": sim.dt_heat if sim.thermal_active else None,
-                         "interface_constant": sim.interface_C,
+                         "diffusion_dt": sim.res.dt_heat if sim.res.thermal_active else None,
+                         "interface_constant": sim.res.interface_C,
                          "interface_htc": res.interface_htc or "perfect",
                          "interface_htc_source": res.interface_htc_source,
                          "free_surface_loss": res.surface_loss,
@@ -346,8 +296,7 @@ class RunRecorder:
         for w in res.warnings:
             print(f"taichi-cast: warning: {w}", file=sys.stderr)
         if not self.quiet:
-            from .progress import Progress
-            self._bar = Progress(solidifies=sim.ends_when_solid and sim.thermal_active,
+            self._bar = Progress(solidifies=sim.ends_when_solid and sim.res.thermal_active,
                                  pour=sim.pour is not None)
         self._t0 = time.perf_counter()
         self._last_ckpt = {"t": sim.t, "wall": self._t0}
@@ -362,9 +311,9 @@ class RunRecorder:
         snap = sim.snapshot()
         self.folder.write_frame(k, snap)
         self.manifest["frames"] = k + 1
-        self.history.append(history_row(snap, sim.fill_fraction))
+        self.history.append(history_row(snap, sim.reports.fill_fraction))
         if self._bar is not None:
-            self._bar.frame(sim.t, sim.stage, sim.fill_fraction, self.history[-1][4],
+            self._bar.frame(sim.t, sim.stage, sim.reports.fill_fraction, self.history[-1][4],
                             self.wall_s())
         if k == 0:
             return
@@ -382,7 +331,6 @@ class RunRecorder:
             self._bar.step(min(t, self.end))
 
     def write_checkpoint(self, k: int):
-        from . import checkpoint as ckpt
         sim, ckpt_dir = self.sim, self.folder.checkpoints_dir
         ckpt.write(ckpt.path_for(ckpt_dir, k),
                    {"format": ckpt.FORMAT, "case_sha256": self.digest, "state": ckpt.capture(sim),
@@ -419,11 +367,11 @@ class RunRecorder:
         m["frames"] = self.folder.frame_count()
         m.update({
             "steps": sim.steps, "simulated_time": sim.t, "wall_s": self.wall_s(),
-            "compile_s": sim.compile_s, "health": sim.health(),
-            "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.fluid_mass(),
-            "stages": sim.stage_stats(), "numerics": sim.numerics_summary(),
-            "solidification": sim.solidification_summary(),
-            "fill": sim.fill_summary(), "outflow": sim.outflow_summary(),
+            "compile_s": sim.compile_s, "health": sim.reports.health(),
+            "fluid_mass_initial": sim.initial_mass, "fluid_mass_final": sim.reports.fluid_mass(),
+            "stages": sim.reports.stage_stats(), "numerics": sim.reports.numerics_summary(),
+            "solidification": sim.reports.solidification_summary(),
+            "fill": sim.reports.fill_summary(), "outflow": sim.reports.outflow_summary(),
             "history": {"columns": list(HISTORY_COLUMNS), "rows": self.history},
         })
         compaction = m["numerics"].get("compaction") or {}
@@ -435,7 +383,7 @@ class RunRecorder:
             # --profile: Taichi's kernel profiler, summed per kernel (docs/benchmarks.md)
             m["profile"] = runtime.kernel_profile()
         try:
-            self.folder.write_fill_map(sim.fill_map())
+            self.folder.write_fill_map(sim.reports.fill_map())
             if sim.finished and m["status"] == "completed":
                 m["status"] = ("completed (cavity full)" if case.process.until == "filled"
                                else "completed (all melt solid)")
@@ -458,7 +406,7 @@ class RunRecorder:
                 print(f"taichi-cast: warning: {warning}", file=sys.stderr)
             if sim.steps:
                 m["particle_steps_per_s"] = sim.n * sim.steps / max(m["wall_s"], 1e-9)
-            m["defects"] = sim.defect_summary()
+            m["defects"] = sim.reports.defect_summary()
             m["feeding"] = self.feeding()
             self.write_manifest()
             self.folder.write_summary(summary(m))
@@ -474,7 +422,7 @@ class RunRecorder:
         from ..analysis import feeding
         m, sim = self.manifest, self.sim
         sol = m.get("solidification") or {}
-        mats = {name: self.case.material(name, missing_ok=True) for name in sim.material_names}
+        mats = {name: self.case.material(name, missing_ok=True) for name in sim.res.materials.names}
         shrinks = [n for n, mat in mats.items() if mat is not None and mat.is_melt
                    and mat.solidification_shrinkage > 0]
         why = (None if m["status"].startswith("completed") else f"the run is {m['status']}")
@@ -487,7 +435,7 @@ class RunRecorder:
             return {"analysed": False, "why": why}
         t0 = time.perf_counter()
         try:
-            result = feeding.analyse_run(self.folder, material_names=list(sim.material_names))
+            result = feeding.analyse_run(self.folder, material_names=list(sim.res.materials.names))
             feeding.write_porosity(self.folder, result)
         except Exception as err:         # post-processing: its failure must not fail the run
             warning = f"feeding analysis skipped: {type(err).__name__}: {err}"
@@ -500,7 +448,8 @@ class RunRecorder:
 
     def render(self):
         """The case's [render] outputs, recorded in run.json."""
-        self.manifest["render"] = render_outputs(self.case, self.out, arch=self.arch,
+        from ..post.outputs import render_outputs    # the renderer: imported when it draws
+        self.manifest["render"] = render_outputs(self.out, self.case.render, arch=self.arch,
                                                  quiet=self.quiet)
         self.write_manifest()
 
@@ -517,7 +466,6 @@ class RunRecorder:
                           rendered: bool = False) -> RunInterrupted:
         """The RunInterrupted to raise after a signal stopped the run: what was written and the
         command that resumes it."""
-        import signal
         name = signal.Signals(self.signals.received).name
         hint = resume_hint or f"taichi-cast run CASE --out {self.out} --resume"
         done = self.manifest["checkpoints"]
@@ -574,7 +522,6 @@ def _diagnostic(sim, folder: RunFolder):
     try:
         snap = sim.snapshot()
         kind = snap["kind"]
-        from ..kinds import MELT_KINDS
         melt = np.isin(kind, MELT_KINDS)
         with np.errstate(invalid="ignore"):
             bad = ~np.isfinite(snap["x"]).all(axis=1) | ~np.isfinite(snap["v"]).all(axis=1)

@@ -114,6 +114,23 @@ class Resolved:
     nu_max: float = 0.0                # largest kinematic viscosity without the eddy part
     reinit_every: int = 0              # flow steps between density re-initialisations (0 off)
     lattice_sum: float = 1.0           # dx^d sum_k W(|k| dx, h0): eq. (18) on the lattice / rho0
+    # the case's own numbers that the solvers and the read-outs use (resolve_case_numbers), so
+    # that a solver is built from resolved numbers and fields only, never from the case
+    domain_lower: tuple = ()           # the domain box (an STL mould's: its sampled lattice), m
+    domain_upper: tuple = ()
+    cfl: float = 0.0                   # sph.cfl
+    box_walls: bool = False            # domain.walls = "box"
+    outlet_names: tuple = ()           # outlet k's name (outletK where it has none)
+    outlet_lower: tuple = ()           # outlet k's box, m
+    outlet_upper: tuple = ()
+    fill_threshold: float = 1.0        # process.fill_threshold
+    cold_shut_margin: float = 0.0      # defects.cold_shut_margin, K
+    inlet_temperature: float = 0.0     # the poured melt's temperature, deg C
+    inlet_area: float = 0.0            # the inlet's nominal area, m^2 (m in 2D)
+    exterior_temperature: float = 20.0  # the mould's outer faces: the surroundings, deg C
+    exterior_htc: float = 0.0          # their heat-transfer coefficient, W/m^2/K
+    ambient_temperature: float = 20.0  # the air over the melt's free surface, deg C
+    free_surface_htc: float = 0.0      # its convection coefficient, W/m^2/K
 
 
 def _box_corners(lower, upper) -> np.ndarray:
@@ -193,7 +210,29 @@ def resolve(case: Case) -> Resolved:
                                  if case.sph.density == "continuity" else 0),
                    lattice_sum=lattice_kernel_sum(dim, h0 / dx))
     resolve_materials(case, res)
+    resolve_case_numbers(case, res)
     return res
+
+
+def resolve_case_numbers(case: Case, res: Resolved):
+    """The case's own numbers that the solvers and read-outs need, copied once into Resolved."""
+    res.domain_lower = tuple(float(v) for v in case.domain.lower)
+    res.domain_upper = tuple(float(v) for v in case.domain.upper)
+    res.box_walls = case.domain.walls == "box"
+    res.cfl = float(case.sph.cfl)
+    res.outlet_names = tuple(o.name or f"outlet{k}" for k, o in enumerate(case.outlet))
+    res.outlet_lower = tuple(tuple(float(v) for v in o.lower) for o in case.outlet)
+    res.outlet_upper = tuple(tuple(float(v) for v in o.upper) for o in case.outlet)
+    res.fill_threshold = float(case.process.fill_threshold)
+    res.cold_shut_margin = float(case.defects.cold_shut_margin)
+    if case.inlet is not None:
+        res.inlet_temperature = float(case.inlet.temperature)
+        res.inlet_area = inlet_area(case)
+    if res.mould_thermal:
+        res.exterior_temperature = float(case.mould.exterior_temperature)
+        res.exterior_htc = float(case.mould.exterior_htc or 0.0)
+    res.ambient_temperature = float(case.thermal.ambient_temperature)
+    res.free_surface_htc = float(case.thermal.free_surface_htc)
 
 
 def resolve_materials(case: Case, res: Resolved):

@@ -16,11 +16,11 @@ from ..kinds import SPILLED, VENTED
 
 @ti.data_oriented
 class Exits:
-    def __init__(self, fields, layout, res, switches, case):
+    def __init__(self, fields, layout, res, switches):
         self.f = fields
         self.sw = switches
         self.dim = fields.dim
-        self.n_outlets = len(case.outlet)
+        self.n_outlets = len(res.outlet_names)
         spill = layout.spill
         self.spill_axis = spill.axis
         self.spill_sign = spill.sign
@@ -38,8 +38,8 @@ class Exits:
                                     else [0.0] * (self.dim - 1), dt=ti.f64)
         self.other_axes = [d for d in range(self.dim) if d != max(spill.axis, 0)]
         # the bounds positions meet, in f64 as positions are (fields.py)
-        self.dom_lo = ti.Vector(list(np.asarray(case.domain.lower) - 0.5 * res.dx), dt=ti.f64)
-        self.dom_hi = ti.Vector(list(np.asarray(case.domain.upper) + 0.5 * res.dx), dt=ti.f64)
+        self.dom_lo = ti.Vector(list(np.asarray(res.domain_lower) - 0.5 * res.dx), dt=ti.f64)
+        self.dom_hi = ti.Vector(list(np.asarray(res.domain_upper) + 0.5 * res.dx), dt=ti.f64)
 
     @ti.func
     def retire(self, i, k, v):

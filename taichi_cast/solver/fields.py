@@ -197,7 +197,7 @@ class ParticleFields:
         self.fill = ti.types.struct(count=ti.i32, opening_count=ti.i32,
                                     stream_count=ti.i32).field(shape=())
 
-    def upload(self, layout: ParticleLayout, res: Resolved, case):
+    def upload(self, layout: ParticleLayout, res: Resolved):
         """The layout's particles and the material table onto the device; H from T exactly as
         materials.enthalpy gives it."""
         n = self.n
@@ -256,9 +256,9 @@ class ParticleFields:
             self.inlet_speed[None] = 0.0
         self.cavity_field.from_numpy(layout.cavity_code)
         self.arrival.fill(-1.0)
-        if case.outlet:
-            self.outlet_lo.from_numpy(np.array([o.lower for o in case.outlet], np.float64))
-            self.outlet_hi.from_numpy(np.array([o.upper for o in case.outlet], np.float64))
+        if res.outlet_names:
+            self.outlet_lo.from_numpy(np.array(res.outlet_lower, np.float64))
+            self.outlet_hi.from_numpy(np.array(res.outlet_upper, np.float64))
         self.outlets.first.fill(-1.0)
         self.health.dt_free_min[None] = 1e30
         self.clock.t[None] = 0.0

@@ -31,11 +31,11 @@ class FillState:
 
 @ti.data_oriented
 class Fill:
-    def __init__(self, fields, layout, res, case):
+    def __init__(self, fields, layout, res):
         self.f = fields
         self.dim = fields.dim
         self.dx = float(res.dx)
-        self.threshold = case.process.fill_threshold
+        self.threshold = res.fill_threshold
         self.cells = max(int(layout.cavity_mask.sum()), 1)
         self.opening_cells = int((layout.cavity_code == 2).sum())      # the cup's
         self.stream_cells = int((layout.cavity_code == 3).sum())       # the inlet stream's
@@ -46,7 +46,7 @@ class Fill:
         self.shot = layout.inlet is not None and layout.inlet.shot is not None
         rho_in = float(res.materials.rho0[layout.inlet_material]) if layout.inlet else 0.0
         self.p_backed_up = BACKED_UP * 0.5 * rho_in * self.inlet_speed_nominal ** 2
-        self.lattice_origin = ti.Vector(list(case.domain.lower), dt=ti.f64)
+        self.lattice_origin = ti.Vector(list(res.domain_lower), dt=ti.f64)
         self.state = FillState()
 
     def basin_share(self) -> float:

@@ -17,7 +17,7 @@ FRONT_CLOSING = 0.25   # ... closing at more than this fraction of the faster on
 
 @ti.data_oriented
 class Fronts:
-    def __init__(self, fields, grid, res, switches, case):
+    def __init__(self, fields, grid, res, switches):
         self.f = fields
         self.grid = grid
         self.sw = switches
@@ -25,7 +25,7 @@ class Fronts:
         self.h0 = float(res.h0)
         self.max_support = float(res.cell_size)
         self.cell_volume = res.particle_volume
-        self.margin = case.defects.cold_shut_margin
+        self.margin = res.cold_shut_margin
         vec = fields.vec
         # the cold-shut check's carries: kernel sum and colour gradient; a front's meeting
         self.surf_acc_t = ti.types.struct(s=ti.f32, g=vec)

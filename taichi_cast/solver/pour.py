@@ -65,6 +65,11 @@ class PourState:
     def inlet_open(self) -> bool:
         return self.phase in (POURING, DRAINING)
 
+    @property
+    def closed(self) -> bool:
+        """Nothing more will enter."""
+        return self.phase == CLOSED
+
 
 @ti.data_oriented
 class Inflow:
@@ -121,7 +126,7 @@ class PourDriver:
     """Inlet bookkeeping after each flow step (host side): start, new buffer layers, the stop
     (inflow.py's rule: time, mass or filled) and the next step's speed."""
 
-    def __init__(self, plan, inflow: Inflow, fields, res, case, capacity_particles: int = 0):
+    def __init__(self, plan, inflow: Inflow, fields, res, capacity_particles: int = 0):
         """capacity_particles: the cavity's lattice cells, the particles it holds at rho0."""
         self.plan = plan
         self.inflow = inflow
@@ -133,7 +138,7 @@ class PourDriver:
         self.regulated = plan.shot is None and plan.stop == "filled"
         self.capacity_mass = capacity_particles * plan.particle_mass
         self.H_in = float(enthalpy(res.materials.laws[inflow.inlet_material_index],
-                                   case.inlet.temperature))
+                                   res.inlet_temperature))
 
     def after_step(self, t: float, dt: float, n_active: int, filled: bool) -> int:
         """Advance the pour over the step that ended at t; returns the new count of particles

@@ -65,7 +65,7 @@ def not_finite64(value):
 
 @ti.data_oriented
 class Thermal:
-    def __init__(self, fields, grid, res, switches, case):
+    def __init__(self, fields, grid, res, switches):
         self.f = fields
         self.grid = grid
         self.sw = switches
@@ -79,15 +79,14 @@ class Thermal:
         self.interface_C = res.interface_C
         self.heat_every = res.heat_every
         self.mould_passes = res.mould_passes
-        mould = case.mould
         self.T_ext = 20.0
         self.h_ext = 0.0
         self.interface_htc = 0.0
         # a temperature-dependent h_c (mould.interface_htc = a table): its points, compiled in
         self.htc_points = None
         if switches.mould_thermal:
-            self.T_ext = float(mould.exterior_temperature)
-            self.h_ext = float(mould.exterior_htc or 0.0)
+            self.T_ext = float(res.exterior_temperature)
+            self.h_ext = float(res.exterior_htc)
             self.interface_htc = float(res.interface_htc)
             self.htc_points = res.interface_points
         self.htc_table = self.htc_points is not None
@@ -103,8 +102,8 @@ class Thermal:
                                           T=ti.f32, k=ti.f32, wall=ti.i32, colour=ti.f32,
                                           cgrad=vec)
         # the free surface's loss: the air's temperature and convection, the surface measure
-        self.T_amb = float(case.thermal.ambient_temperature)
-        self.h_amb = float(case.thermal.free_surface_htc)
+        self.T_amb = float(res.ambient_temperature)
+        self.h_amb = float(res.free_surface_htc)
         self.surface_kappa = float(res.surface_kappa)
         self.h = float(res.h0)
 
