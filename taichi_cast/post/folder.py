@@ -74,8 +74,6 @@ LEGACY_CHECKPOINT_PATTERN = "checkpoint_*.ckpt"
 CHECKPOINT_TEMPLATE = "checkpoint_NNNNN.npz"     # a checkpoint's name, for messages
 PNG_PATTERN = "png_*"
 VIDEO_PATTERN = "*.mp4"
-# sph.smoothing_ratio of a resolved case written before it was filled in (the case's default)
-DEFAULT_SMOOTHING_RATIO = 1.3
 
 # what a run writes into its folder: cleared by --overwrite (nothing else there is touched,
 # except the videos and PNG folders, <mode>.mp4 and png_<mode>/)
@@ -147,10 +145,13 @@ class ResolvedNumbers:
     @classmethod
     def of(cls, case: dict) -> "ResolvedNumbers":
         """From the resolved case as a dict (RunFolder.resolved_case)."""
+        from ..case.models import SPHSettings
         sph = case["sph"]
+        # a resolved case written before smoothing_ratio was filled in: the case's own default
+        default_ratio = SPHSettings.model_fields["smoothing_ratio"].default
         return cls(name=str(case.get("name", "")), dim=int(case.get("dim", 3)),
                    spacing=float(sph["spacing"]),
-                   smoothing_ratio=float(sph.get("smoothing_ratio", DEFAULT_SMOOTHING_RATIO)))
+                   smoothing_ratio=float(sph.get("smoothing_ratio", default_ratio)))
 
 
 class RunFolder:
@@ -276,14 +277,6 @@ class RunFolder:
     def frames(self) -> list[Path]:
         """The frame files, in order (not a temporary one left by a crash while writing)."""
         return sorted(p for p in self.frames_dir.glob(FRAME_PATTERN) if ".tmp" not in p.name)
-
-    def checkpoints(self) -> list[Path]:
-        """The checkpoint files (format 2), oldest first."""
-        return sorted(self.checkpoints_dir.glob(CHECKPOINT_PATTERN))
-
-    def legacy_checkpoints(self) -> list[Path]:
-        """Checkpoints of format 1 (checkpoint_*.ckpt: a pickle, never read)."""
-        return sorted(self.checkpoints_dir.glob(LEGACY_CHECKPOINT_PATTERN))
 
     def pictures(self, mode: str) -> list[Path]:
         """png_<mode>/frame_00000.png ...: every frame's picture ([render] png = "all")."""

@@ -322,8 +322,8 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
     maps = particle_maps(run.path)
     if not len(maps["x"]):
         return None
-    case = run.numbers()
-    dx, ratio = case.spacing, case.smoothing_ratio
+    numbers = run.numbers()
+    dx, ratio = numbers.spacing, numbers.smoothing_ratio
     panels = [("fill_time", "fill time (s)", "viridis"), ("t_solid", "t solid (s)", "magma")]
     values = {}
     for key, _, _ in panels:
@@ -358,7 +358,7 @@ def surface_maps(run_dir, picture=None, size=(1280, 720), arch="cpu") -> str | N
             cam = Camera(eye=tuple(centre + dist * direction), target=tuple(centre))
             img = ren.render(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, cam,
                              mesh=(surf.vertices, surf.triangles, colours, surf.normals))
-            lines = [f"{case.name}: {label}", f"casting surface, {view}"]
+            lines = [f"{numbers.name}: {label}", f"casting surface, {view}"]
             if not np.isfinite(v).any():
                 lines.append("not reached in this run")
             if key == "t_solid" and last:

@@ -216,8 +216,8 @@ def export_surfaces(run_dir, fmt: str = "vtk") -> dict:
     if first["x"].shape[1] != 3:
         raise ValueError("surface meshes are for 3D runs; a 2D run's melt is the section "
                          "itself (the ParaView series in paraview/ holds it)")
-    case = run.numbers()
-    dx, ratio = case.spacing, case.smoothing_ratio
+    numbers = run.numbers()
+    dx, ratio = numbers.spacing, numbers.smoothing_ratio
     fill_map = run.fill_map()
     out = run.surface_dir
     out.mkdir(parents=True, exist_ok=True)
@@ -262,9 +262,9 @@ def casting_surface(run_dir) -> str | None:
     snap = run.frame(-1)
     if snap["x"].shape[1] != 3:
         return None
-    case = run.numbers()
+    numbers = run.numbers()
     try:
-        surf = _melt_surface(snap, case.spacing, case.smoothing_ratio, run.fill_map())
+        surf = _melt_surface(snap, numbers.spacing, numbers.smoothing_ratio, run.fill_map())
     except SurfaceError:
         return None
     if surf.empty:
