@@ -97,7 +97,9 @@ def measure(name: str, t_end: float | None, samples: int) -> dict:
                               "arrangement_mean": pick("arrangement_mean", np.mean),
                               "arrangement_p5_min": pick("arrangement_p5", np.min),
                               "samples": len(errs)},
-            "sound_speed": sim.res.sound_speed, "v_max_last": float(h["v_max"])}
+            "sound_speed": sim.res.sound_speed, "v_max_last": float(h["v_max"]),
+            # which limit set the steps (run.json numerics.time_step; the compile step included)
+            "time_step": sim.reports.time_step_bounds()}
 
 
 def main(argv=None):
@@ -119,7 +121,9 @@ def main(argv=None):
               f"(dt {r['mean_dt_s']:.3g} s), {r['wall_per_simulated_s']:.1f} s wall per "
               f"simulated s; density error mean {d['mean']:.2%} max {d['max']:.2%}, "
               f"arrangement mean {d['arrangement_mean']:.4f} (p5 min "
-              f"{d['arrangement_p5_min']:.3f})", flush=True)
+              f"{d['arrangement_p5_min']:.3f}); steps mostly bound by "
+              f"{r['time_step']['mostly']} ({r['time_step']['share'][r['time_step']['mostly']]:.2%})",
+              flush=True)
         if args.json:                            # after each case: a cut-short run keeps them
             args.json.write_text(json.dumps(rows, indent=1))
 

@@ -1,5 +1,6 @@
-"""Particle kind codes, shared by the simulation and everything that reads its snapshots
-(renderer, results, ParaView export) without importing the simulation."""
+"""Codes shared by the simulation and everything that reads what it wrote (renderer, results,
+ParaView export, run.json) without importing the simulation: particle kinds, and the limits a
+flow step's length comes from."""
 
 FLUID = 0
 WALL = 1
@@ -11,3 +12,8 @@ SPILLED = 6            # left over the top of the mould (a spill): counted, out 
 KIND_NAMES = {FLUID: "fluid", WALL: "wall", FROZEN: "frozen", INLET: "inlet", POOL: "pool",
               VENTED: "vented", SPILLED: "spilled"}
 MELT_KINDS = (FLUID, FROZEN, INLET)   # melt still in the simulation
+
+# what set a flow step's length (solver/flow.py time_step; counted in tally.dt_bound in this
+# order, run.json numerics.time_step): the sound speed's CFL, the force limit, the melt's
+# viscosity, the eddy viscosity, heat diffusion, or a frame the step was cut short to land on
+DT_LIMITS = ("sound_speed", "force", "viscosity", "eddy_viscosity", "heat_diffusion", "frame")

@@ -80,6 +80,10 @@ def test_hydrostatic_pressure(settled_tank):
     # percentile moves by 3 %: 0.0295 and 0.0304)
     speed = np.linalg.norm(v, axis=1)
     assert np.percentile(speed, 99) < 0.04 and speed.max() < 0.07
+    # at rest every step is the sound speed's CFL step but the few cut to land on a frame
+    bounds = sim.reports.time_step_bounds()
+    assert bounds["mostly"] == "sound_speed" and bounds["flow_steps"] == sim.clock.flow_steps
+    assert bounds["bound_by"]["frame"] <= 2 and bounds["share"]["sound_speed"] > 0.998
 
 
 def test_mass_is_conserved_exactly(settled_tank):

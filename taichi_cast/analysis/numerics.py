@@ -90,3 +90,20 @@ def compaction(ratio: np.ndarray, full: np.ndarray, liquid: np.ndarray,
                           f"particles at rest: it takes more volume than its mass (set "
                           f"sph.density_reinit_every, the default 20, rather than 0)")
     return out
+
+
+def time_step_bounds(counts, names) -> dict | None:
+    """run.json numerics.time_step: how many flow steps each limit set (solver/flow.py
+    time_step: the sound speed's CFL, the force limit, the melt's viscosity (capped at the
+    critical solid fraction's), the eddy viscosity's, heat diffusion, or a frame the step was cut
+    to land on), as counts and shares, and which limit set most. None before any flow step."""
+    counts = [int(c) for c in counts]
+    total = sum(counts)
+    if total == 0:
+        return None
+    free = total - counts[-1]          # steps not cut short to land on a frame
+    busiest = max(range(len(names) - 1), key=lambda k: counts[k])
+    return {"flow_steps": total,
+            "bound_by": dict(zip(names, counts)),
+            "share": {name: round(c / total, 4) for name, c in zip(names, counts)},
+            "mostly": names[busiest] if free else names[-1]}

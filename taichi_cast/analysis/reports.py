@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinds import FLUID, INLET, MELT_KINDS
+from ..kinds import DT_LIMITS, FLUID, INLET, MELT_KINDS
 from . import defect_watch, health, numerics, summaries
 from .defect_watch import DefectWatch
 from .numerics import ViscosityWatch
@@ -218,7 +218,13 @@ class Reports:
     # ----------------------------------------------------------- numerics
     def numerics_summary(self) -> dict:
         return {"viscosity_ratio": self.viscosity_watch.summary(),
-                "compaction": self.compaction()}
+                "compaction": self.compaction(),
+                "time_step": self.time_step_bounds()}
+
+    def time_step_bounds(self) -> dict | None:
+        """Which limit set each flow step's length (analysis/numerics.time_step_bounds)."""
+        counts = self.fields.tally.dt_bound[None].to_numpy()
+        return numerics.time_step_bounds(counts, DT_LIMITS)
 
     def compaction(self) -> dict | None:
         """How dense the melt is by its particles' arrangement (issue 27): over the melt whose

@@ -39,6 +39,7 @@ import numpy as np
 import taichi as ti
 
 from ..case.materials import enthalpy, law_nodes
+from ..kinds import DT_LIMITS
 from ..setup.layout import ParticleLayout
 from ..setup.resolve import Resolved
 
@@ -169,7 +170,9 @@ class ParticleFields:
             e_surface=ti.f64,                           # ... through the melt's free surfaces
             liquid_left=ti.i32,                         # melt particles with f_s < 1
             frozen_count=ti.i32,
-            front_meetings=ti.i32), ())                 # surface pairs meeting, any temperature
+            front_meetings=ti.i32,                      # surface pairs meeting, any temperature
+            # flow steps by the limit that set their length (kinds.DT_LIMITS, in that order)
+            dt_bound=ti.types.vector(len(DT_LIMITS), ti.i32)), ())
         # outlets (vents, overflow exits) and, in the last slot, melt spilled over the top
         self.outlets = wide_field(aligned_struct(mass=ti.f64, enthalpy=ti.f64, mass_speed=ti.f64,
                                                  count=ti.i32, first=ti.f32), (n_outlets + 1,))

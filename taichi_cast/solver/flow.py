@@ -60,7 +60,7 @@ the rates of one fused neighbour pass, and the time integration.
 
 import taichi as ti
 
-from ..kinds import FLUID, FROZEN, INLET, WALL
+from ..kinds import DT_LIMITS, FLUID, FROZEN, INLET, WALL
 from ..setup.resolve import GAMMA, KD_EXPONENT, KD_FS_CAP, KD_PACKING, VARIABLE_H_CAP
 from ..sph_kernel import dwdr_cubic, w_cubic
 from .thermal import not_finite64
@@ -82,6 +82,18 @@ FULL_SUPPORT_GRADIENT = 0.05
 # loose melt inside a casting (0.8-0.9) and a free surface's top row (0.76) lie above
 FULL_SUPPORT_SUM = 0.6
 F32_EXPONENT = 0x7F800000   # the exponent bits of an IEEE 754 single
+N_LIMITS = len(DT_LIMITS)
+CUT_TO_FRAME = DT_LIMITS.index("frame")
+
+
+@ti.func
+def shorter(dt, bound, limit, which):
+    """(dt, bound) or, where `limit` is shorter, (limit, which): ti.min's value, and its
+    origin counted."""
+    out_dt, out_bound = dt, bound
+    if limit < dt:
+        out_dt, out_bound = ti.cast(limit, ti.f64), which
+    return out_dt, out_bound
 
 
 @ti.func
@@ -445,20 +457,28 @@ class Flow:
 
     @ti.func
     def time_step(self, t_target):
-        """The smallest of the CFL, force, viscous and diffusion limits, never past t_target."""
+        """The smallest of the CFL, force, viscous and diffusion limits, never past t_target;
+        which of them set it is counted in tally.dt_bound (kinds.DT_LIMITS' order: run.json
+        numerics.time_step)."""
         h0 = self.h0
         v_top = ti.max(self.f.health.v_max[None], self.f.inlet_speed[None])
         dt = ti.cast(self.dt_cfl_c / (self.sound_speed + v_top), ti.f64)           # CFL
+        bound = 0
         if self.f.health.a_max[None] > 0.0:
-            dt = ti.min(dt, 0.25 * ti.sqrt(h0 / self.f.health.a_max[None]))       # force limit
-        dt = ti.min(dt, self.dt_visc)                                            # viscous limit
+            dt, bound = shorter(dt, bound, 0.25 * ti.sqrt(h0 / self.f.health.a_max[None]), 1)
+        dt, bound = shorter(dt, bound, self.dt_visc, 2)                          # viscous limit
         if ti.static(self.sw.sps):                                  # with the eddy viscosity
-            dt = ti.min(dt, 0.125 * h0 * h0 / (self.nu_max + self.f.health.nu_t_max[None]))
-        dt = ti.min(dt, self.dt_heat)                                            # diffusion limit
+            dt, bound = shorter(dt, bound, 0.125 * h0 * h0 / (self.nu_max +
+                                                               self.f.health.nu_t_max[None]), 3)
+        dt, bound = shorter(dt, bound, self.dt_heat, 4)                          # diffusion limit
         ti.atomic_min(self.f.health.dt_free_min[None], dt)   # the watchdog's time-step collapse
         remaining = t_target - self.f.clock.t[None]
         if remaining < dt:
             dt = remaining
+            bound = CUT_TO_FRAME                             # cut to land on a frame
+        for k in ti.static(range(N_LIMITS)):
+            if bound == k:
+                self.f.tally.dt_bound[None][k] += 1
         return dt
 
     @ti.func
