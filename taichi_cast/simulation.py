@@ -91,7 +91,7 @@ class Simulation:
         self.population = Population(n_fluid=layout.n_fluid, n_wall=layout.n_wall, n=layout.n,
                                      n_active=layout.n_fluid + layout.n_wall)
         # the solvers, each owning its passes; the fields are shared, owned by `fields`
-        self.fields = f = ParticleFields(dim, layout, res, len(case.outlet), sw.variable_h)
+        self.fields = f = ParticleFields(dim, layout, res, len(res.outlet_names), sw.variable_h)
         margin = res.wall_layers * res.dx + res.cell_size
         self.grid = NeighbourGrid(dim, f.state.x, f.props.kind,
                                   np.asarray(case.domain.lower) - margin,
