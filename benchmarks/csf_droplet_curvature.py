@@ -31,10 +31,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from taichi_cast.case.models import SPHSettings  # noqa: E402
+from taichi_cast.solver.flow import FULL_SUPPORT_GRADIENT  # noqa: E402
 from taichi_cast.sph_kernel import dwdr_numpy, w_numpy  # noqa: E402
 
-SMOOTHING_RATIO = 1.3
-SURFACE_GRADIENT = 0.05          # |n| h above this: a free-surface particle (solver/flow.py)
+# the flow's own: the default h / dx, and the |n| h above which a particle is at a free surface
+SMOOTHING_RATIO = SPHSettings.model_fields["smoothing_ratio"].default
+SURFACE_GRADIENT = FULL_SUPPORT_GRADIENT
 
 
 def droplet(radius_in_dx: float, dx: float = 1.0) -> np.ndarray:

@@ -101,9 +101,11 @@ def time_step_bounds(counts, names) -> dict | None:
     total = sum(counts)
     if total == 0:
         return None
-    free = total - counts[-1]          # steps not cut short to land on a frame
-    busiest = max(range(len(names) - 1), key=lambda k: counts[k])
+    by_name = dict(zip(names, counts))
+    limits = [name for name in names if name != "frame"]
+    busiest = max(limits, key=by_name.get)
     return {"flow_steps": total,
-            "bound_by": dict(zip(names, counts)),
-            "share": {name: round(c / total, 4) for name, c in zip(names, counts)},
-            "mostly": names[busiest] if free else names[-1]}
+            "bound_by": by_name,
+            "share": {name: round(c / total, 4) for name, c in by_name.items()},
+            # steps all cut short to land on frames: "frame"
+            "mostly": busiest if by_name[busiest] else "frame"}
