@@ -75,7 +75,7 @@ class SPHSettings(_Strict):
     cfl: float = Field(0.25, gt=0.0, le=0.5, description="Courant number of the time step")
     surface_tension: bool = Field(
         False, description="the melt's surface tension (each melt's surface_tension) as a "
-                           "Laplace pressure on its free surface; the walls are not "
+                           "continuum surface force on its free surface; the walls are not "
                            "wetted (a contact angle of 180 degrees; docs/model.md, 'Surface "
                            "tension')")
     sort_every: int = Field(

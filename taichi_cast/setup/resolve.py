@@ -116,7 +116,7 @@ class Resolved:
     nu_max: float = 0.0                # largest kinematic viscosity without the eddy part
     reinit_every: int = 0              # flow steps between density re-initialisations (0 off)
     lattice_sum: float = 1.0           # dx^d sum_k W(|k| dx, h0): eq. (18) on the lattice / rho0
-    surface_tension: bool = False      # sph.surface_tension: the melt's Laplace pressure
+    surface_tension: bool = False      # sph.surface_tension: the continuum surface force
     dt_capillary: float = 1e30         # capillary-wave limit 0.25 sqrt(rho h^3 / (2 pi sigma))
     # the case's own numbers that the solvers and the read-outs use (resolve_case_numbers), so
     # that a solver is built from resolved numbers and fields only, never from the case
@@ -531,7 +531,7 @@ class Switches:
     law_nodes: bool                # H(T) on node tables (temperature-dependent properties)
     surface_loss: bool             # melt free surfaces lose heat to the ambient
     sps: bool                      # the Smagorinsky eddy viscosity (sph.turbulence = 'sps')
-    surface_tension: bool          # the melt's Laplace pressure (sph.surface_tension)
+    surface_tension: bool          # the continuum surface force (sph.surface_tension)
     reinit: bool                   # the continuity density re-initialised from the arrangement
     exterior_mode: int             # the mould's outer surface: 0 adiabatic, 1 fixed, 2 convection
     has_inlet: bool

@@ -116,11 +116,11 @@ class ParticleFields:
         self.pos = pos
         self.props_t = ti.types.struct(id=ti.i32, kind=ti.i32, material=ti.i32, mass=ti.f32,
                                        exposed=ti.i32)
-        # with surface tension, the unit normal, curvature and Laplace pressure of the melt's free
-        # surface from the last rates pass in the state (solver/capillary.py takes them from the
-        # neighbours one step later), the pass's new ones in the work struct (the pass reads the
-        # state's from its neighbours, so it cannot overwrite them)
-        surface = dict(normal=vec, curvature=ti.f32, laplace=ti.f32) if res.surface_tension else {}
+        # with surface tension, the unit normal and curvature of the melt's free surface from the
+        # last rates pass in the state (solver/flow.py takes the curvature from them one step
+        # later), the pass's new ones in the work struct (the pass reads the state's from its
+        # neighbours, so it cannot overwrite them)
+        surface = dict(normal=vec, curvature=ti.f32) if res.surface_tension else {}
         self.state_t = aligned_struct(x=pos, v=vec, rho=ti.f32, T=ti.f32, H=ti.f64, fs=ti.f32,
                                       v_prev=vec, rho_prev=ti.f32, a_diss_prev=vec,
                                       drho_diss_prev=ti.f32, strain=ti.f32, **surface)

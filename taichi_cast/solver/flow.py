@@ -405,7 +405,7 @@ class Flow:
                 if ti.static(self.sw.sps):
                     acc.grad_v += (mj / rho_j) * (-vij).outer_product(grad)
                 if ti.static(self.sw.surface_tension):
-                    self.surface.sums(kind_j, j, r, h, grad, mj, rho_j, acc)
+                    self.surface.sums(kind_j, j, r, h, grad, acc)
                 f = self.pressure_force(mj, acc.p_rho2, p_rho2_j, grad)
                 # harmonic mean of mu; a wall takes the liquid's own
                 mu_ij = 2.0 * acc.mu
@@ -568,7 +568,6 @@ class Flow:
                     self.f.state.a_diss_prev[i] = a_diss
                     self.f.state.x[i] = x
                     if ti.static(self.sw.surface_tension):
-                        self.f.state.laplace[i] = self.f.work.surface_laplace[i]
                         self.f.state.normal[i] = self.f.work.surface_normal[i]
                         self.f.state.curvature[i] = self.f.work.surface_curvature[i]
                     if self.non_finite(x, v_new, rho_new):
