@@ -11,7 +11,8 @@ docs/validation.md ("Surface tension").
   released at rest; the period from the zero crossings of <x^2> - <y^2> against Rayleigh's
   (1879) 2 pi / sqrt(n (n^2 - 1) sigma / (rho R^3)), n = 2, for a liquid cylinder.
 - --rest: the 2D droplet of R = 8 spacings brought to rest at alpha = 0.1, then run on at
-  alpha = 0 (the melt's own viscosity and the turbulence model): its largest speed by time.
+  alpha = 0 (the melt's own viscosity and the turbulence model) for 0.25 s: its largest speed
+  and its centre's speed by time, until it breaks up.
 
     python benchmarks/surface_tension.py [--3d-large] [--oscillation] [--rest]
 """
@@ -30,6 +31,7 @@ from physics_cases import droplet, droplet_inside, droplet_laplace, droplet_radi
 
 from taichi_cast.case import case_from_dict  # noqa: E402
 from taichi_cast.case.materials import PRESETS  # noqa: E402
+from taichi_cast.errors import InstabilityError  # noqa: E402
 from taichi_cast.kinds import FLUID  # noqa: E402
 from taichi_cast.simulation import Simulation  # noqa: E402
 
@@ -87,14 +89,23 @@ def oscillation(radius_in_dx, alpha, periods=3.0, eps=0.1):
                 ratio=period / T, amplitude_end=abs(aniso[-1]) / abs(aniso[0]))
 
 
-def rest(radius_in_dx=8.0, settle=0.04, run=0.1):
+def rest(radius_in_dx=8.0, settle=0.04, run=0.25):
+    """Time after the switch to alpha = 0, largest speed, the centre's speed; ends early, saying
+    so, where the droplet breaks up (its particles leave the open box)."""
     sim = Simulation(droplet(radius_in_dx, dim=2, end_time=settle + run))
     sim.advance_to(settle)
     sim.fields.mat.mu_art.from_numpy(np.zeros(len(sim.res.materials.names), np.float32))
     out = []
-    for k in range(1, 11):
-        sim.advance_to(settle + run * k / 10)
-        out.append((sim.clock.t, float(droplet_inside(sim)[1].max())))
+    for k in range(1, 26):
+        try:
+            sim.advance_to(settle + run * k / 25)
+        except InstabilityError as err:
+            out.append((sim.clock.t - settle, f"broke up: {err}".split(" (")[0], ""))
+            break
+        speeds = droplet_inside(sim)[1]
+        snap = sim.snapshot()
+        centre = np.linalg.norm(snap["v"][snap["kind"] == FLUID].mean(axis=0))
+        out.append((sim.clock.t - settle, f"{speeds.max():.4f}", f"{centre:.5f}"))
     return out
 
 
@@ -123,9 +134,10 @@ def main():
                   f"{r['rayleigh_ms']:7.2f}     {r['ratio']:.3f}  {r['amplitude_end']:.2f}",
                   flush=True)
     if args.rest:
-        print("\nthe R = 8 droplet at rest, then alpha = 0: time s, largest speed m/s")
-        for t, v in rest():
-            print(f"  {t:.3f}  {v:.4f}")
+        print("\nthe R = 8 droplet at rest, then alpha = 0: time s, largest speed m/s, "
+              "the centre's speed m/s")
+        for t, v, centre in rest():
+            print(f"  {t:.3f}  {v}  {centre}", flush=True)
     return 0
 
 

@@ -55,6 +55,14 @@ manifold3d boolean operations and written next to this script:
    open. Cut at y = 20 they are the 2D sections of moulds/feeding_plate_2d.toml and
    feeding_plate_riser_2d.toml.
 
+7. ``thin_walls.stl`` -- two thin walls from one runner (issue 31): a runner bar 84 (x) x 20 (y) x 8
+   (z) (x 8..92, y 0..20, z 0..8) fed at its middle by a sprue, diameter 12 (axis x = 50, y = 10),
+   rising to z = 70 under a conical cup (diameter 12 at z = 70, 30 at z = 82). On the runner stand a
+   6 mm wall (x 12..18) and a 3 mm wall (x 83.5..86.5), both 20 (y) wide and 50 tall (z 8..58), each
+   35 mm from the sprue's axis, so the runner feeds them alike and only their thickness differs.
+   Cut at y = 10 it is the 2D section of moulds/thin_walls_2d.toml. The cup top at z = 82 is the
+   highest face.
+
 Round features are regular polygons (48 segments for diameters >= 30 mm, 32
 for the smaller ones), so volumes are slightly below the ideal circular ones.
 
@@ -196,6 +204,16 @@ def feeding_plate_riser() -> mf.Manifold:
     return union_all([feeding_plate(), box(60, 100, 0, 40, 20 - OVERLAP, 70)])
 
 
+def thin_walls() -> mf.Manifold:
+    """A 6 mm and a 3 mm wall standing on one runner, fed alike from a sprue between them."""
+    runner = box(8, 92, 0, 20, 0, 8)
+    thick_wall = box(12, 18, 0, 20, 8 - OVERLAP, 58)
+    thin_wall = box(83.5, 86.5, 0, 20, 8 - OVERLAP, 58)
+    sprue = vertical_cylinder(50, 10, 8 - OVERLAP, 70 + OVERLAP, 12, SEG_SMALL)
+    cup = vertical_cone(50, 10, 70, 82, 12, 30, SEG_LARGE)
+    return union_all([runner, thick_wall, thin_wall, sprue, cup])
+
+
 def crucible_cup() -> mf.Manifold:
     """Cup-shaped casting: outer cylinder minus the bore (bore cut runs 1 mm past the rim)."""
     outer = vertical_cylinder(0, 0, 0, 40, 50, SEG_LARGE)
@@ -219,6 +237,7 @@ SPECS = [
     Spec("gravity_plate", gravity_plate, 62.0, (-15.0, 20.0)),
     Spec("feeding_plate", feeding_plate, 20.0, (50.0, 20.0)),
     Spec("feeding_plate_riser", feeding_plate_riser, 70.0, (80.0, 20.0)),
+    Spec("thin_walls", thin_walls, 82.0, (50.0, 10.0)),
 ]
 
 

@@ -247,3 +247,59 @@ def droplet_inside(sim):
     x, p = snap["x"][fl], snap["p"][fl]
     r = np.linalg.norm(x - x.mean(axis=0), axis=1)
     return float(p[r < 0.5 * droplet_radius(sim)].mean()), np.linalg.norm(snap["v"][fl], axis=1)
+
+
+def capillary_slots_mould(path, narrow=0.003, wide=0.006, apart=0.010):
+    """STL (mm) of two capillary slots, `narrow` and `wide`, 50 mm tall, open at the top and
+    joined at the bottom by a channel 4 mm high under the `apart` thick wall between them.
+    Returns the slots' x ranges (m). Needs manifold3d (test extra)."""
+    import manifold3d as mf
+    import trimesh
+    mm = 1000.0
+    narrow_x = (0.0, narrow)
+    wide_x = (narrow + apart, narrow + apart + wide)
+    body = mf.Manifold.cube([wide_x[1] + 0.012, 0.010, 0.056]).translate([-0.006, -0.005, -0.006])
+    cuts = [mf.Manifold.cube([x1 - x0, 0.020, 0.060]).translate([x0, -0.010, 0.0])
+            for x0, x1 in (narrow_x, wide_x)]
+    channel = mf.Manifold.cube([wide_x[1], 0.020, 0.004]).translate([0.0, -0.010, 0.0])
+    solid = body - cuts[0] - cuts[1] - channel
+    mesh = solid.to_mesh()
+    trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * mm, faces=mesh.tri_verts).export(path)
+    return narrow_x, wide_x
+
+
+def capillary_slots(stl, slots, dx=5e-4, level=0.035, end_time=0.4, artificial_viscosity=0.1,
+                    surface_tension=True):
+    """A356 standing in both slots to `level`, settling under gravity (the damping lets it come
+    to rest; the levels do not depend on it)."""
+    (a0, a1), (b0, b1) = slots
+    block = {"material": "a356", "temperature": 700.0}
+    return case_from_dict({
+        "schema": 1, "name": "capillary_slots", "dim": 2, "end_time": end_time,
+        "sph": {"spacing": dx, "surface_tension": surface_tension,
+                "artificial_viscosity": artificial_viscosity, "max_expected_speed": 1.0},
+        "fluid": [dict(block, lower=[a0, 0.0], upper=[b1, 0.004]),
+                  dict(block, lower=[a0, 0.004], upper=[a1, level]),
+                  dict(block, lower=[b0, 0.004], upper=[b1, level])],
+        "mould": {"stl": str(stl), "units": "mm", "role": "mould", "seed": [a0 + 0.001, 0.0, 0.01],
+                  "section": {"normal": "y", "offset": 0.0}, "material": "silica_sand"},
+        "thermal": {"enabled": False},
+    })
+
+
+def capillary_apexes(sim, slots):
+    """Per slot: the melt's apex (its highest particle above the channel, plus half a spacing) and
+    the width the melt fills (its particle centres' span across the slot, plus a spacing, 2 to 4
+    mm under the apex: the walls hold liquid about a spacing off)."""
+    from taichi_cast.kinds import FLUID
+    snap = sim.snapshot()
+    x = snap["x"][snap["kind"] == FLUID]
+    dx = sim.res.dx
+    tops, widths = [], []
+    for x0, x1 in slots:
+        inside = (x[:, 0] > x0) & (x[:, 0] < x1) & (x[:, 1] > 0.004)
+        apex = float(x[inside, 1].max())
+        tops.append(apex + 0.5 * dx)
+        band = x[inside & (x[:, 1] < apex - 0.002) & (x[:, 1] > apex - 0.004), 0]
+        widths.append(float(band.max() - band.min()) + dx if len(band) else float("nan"))
+    return tops, widths
