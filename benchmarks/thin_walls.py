@@ -5,7 +5,7 @@ docs/validation.md ("Surface tension", a thin-wall pour).
     taichi-cast run moulds/thin_walls_2d.toml --no-render --out renders/thin_walls_off
     taichi-cast run moulds/thin_walls_2d.toml --no-render --out renders/thin_walls_on \\
         --set sph.surface_tension=true
-    python benchmarks/thin_walls.py renders/thin_walls_off renders/thin_walls_on \
+    python benchmarks/thin_walls.py renders/thin_walls_off renders/thin_walls_on \\
         [--figure docs/thin_walls.png]
 
 For each wall (the 6 mm one at x = 12..18 mm, the 3 mm one at x = 83.5..86.5 mm, both z = 8..58
@@ -55,11 +55,11 @@ def first_time(times, values, level):
 
 
 def report(run_dir):
-    """The table's rows for one run folder and a line of its verdicts (a run stopped before its
-    end has no run.json: its rows come from the frames it wrote, and the line says so)."""
+    """The table's rows for one run folder and a line of its verdicts (a run killed before its
+    end may have no run.json: its rows come from the frames it wrote, and the line says so)."""
     run = RunFolder(run_dir)
     manifest = run.manifest() if run.manifest_path.is_file() else None
-    times, share, top = wall_histories(run_dir)
+    times, share, _ = wall_histories(run_dir)
     flow_end = times[-1]
     if manifest:
         flow_end = manifest["solidification"].get("heat_only_since_s") or times[-1]
@@ -83,7 +83,7 @@ def report(run_dir):
 
 
 def figure(dirs, picture, times=(0.2, 0.3, 0.45, 0.6)):
-    """The runs' melt at a few times, one row each (melt blue, frozen grey, mould not drawn)."""
+    """The runs' melt at a few times, one row each (melt blue, frozen grey, mould light grey)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -290,7 +290,7 @@ def capillary_slots(stl, slots, dx=5e-4, level=0.035, end_time=0.4, artificial_v
 def capillary_apexes(sim, slots):
     """Per slot: the melt's apex (its highest particle above the channel, plus half a spacing) and
     the width the melt fills (its particle centres' span across the slot, plus a spacing, 2 to 4
-    mm under the apex: the walls hold liquid about a spacing off)."""
+    mm under the apex, which says whether the walls hold the liquid off)."""
     from taichi_cast.kinds import FLUID
     snap = sim.snapshot()
     x = snap["x"][snap["kind"] == FLUID]
