@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
-from physics_cases import droplet, droplet_inside, droplet_laplace, droplet_radius  # noqa: E402
+from physics_cases import droplet, droplet_laplace, droplet_radius  # noqa: E402
 
 from taichi_cast.case import case_from_dict  # noqa: E402
 from taichi_cast.case.materials import PRESETS  # noqa: E402
@@ -102,10 +102,10 @@ def rest(radius_in_dx=8.0, settle=0.04, run=0.25):
         except InstabilityError as err:
             out.append((sim.clock.t - settle, f"broke up: {err}".split(" (")[0], ""))
             break
-        speeds = droplet_inside(sim)[1]
         snap = sim.snapshot()
-        centre = np.linalg.norm(snap["v"][snap["kind"] == FLUID].mean(axis=0))
-        out.append((sim.clock.t - settle, f"{speeds.max():.4f}", f"{centre:.5f}"))
+        v = snap["v"][snap["kind"] == FLUID]
+        out.append((sim.clock.t - settle, f"{np.linalg.norm(v, axis=1).max():.4f}",
+                    f"{np.linalg.norm(v.mean(axis=0)):.5f}"))
     return out
 
 

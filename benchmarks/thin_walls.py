@@ -14,7 +14,6 @@ highest particle. Reported: when the melt first enters, when it first holds 50 %
 wall, the share at the end of the flow stage, and the run's fill and defect verdicts.
 """
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from taichi_cast.kinds import FLUID, FROZEN, WALL  # noqa: E402
-from taichi_cast.post.folder import FRAME_PATTERN, RunFolder  # noqa: E402
+from taichi_cast.post.folder import RunFolder  # noqa: E402
 
 RUNNER_TOP = 0.008
 WALL_TOP = 0.058
@@ -32,13 +31,11 @@ WALLS = {"6 mm": (0.012, 0.018), "3 mm": (0.0835, 0.0865)}
 def wall_histories(run_dir):
     """Per wall: times, the melt's share of the wall's volume, its highest particle (m)."""
     run = RunFolder(run_dir)
-    dx = tomllib.loads(run.resolved_case_path.read_text())["sph"]["spacing"]
+    dx = run.resolved_case()["sph"]["spacing"]
     times, share, top = [], {k: [] for k in WALLS}, {k: [] for k in WALLS}
-    for path in sorted(run.frames_dir.glob(FRAME_PATTERN)):
-        with np.load(path) as f:
-            if "x" not in f.files:
-                continue
-            t, x, kind = float(f["t"]), f["x"], f["kind"]
+    for path in run.frames():
+        f = run.read_frame(path, ("t", "x", "kind"))
+        t, x, kind = float(f["t"]), f["x"], f["kind"]
         melt = (kind == FLUID) | (kind == FROZEN)
         times.append(t)
         for name, (lo, hi) in WALLS.items():
@@ -47,6 +44,10 @@ def wall_histories(run_dir):
             top[name].append(float(x[inside, 1].max()) if inside.any() else RUNNER_TOP)
     return np.array(times), {k: np.array(v) for k, v in share.items()}, \
         {k: np.array(v) for k, v in top.items()}
+
+
+def surface_tension(run):
+    return "on" if run.resolved_case()["sph"]["surface_tension"] else "off"
 
 
 def first_time(times, values, level):
@@ -64,8 +65,7 @@ def report(run_dir):
     if manifest:
         flow_end = manifest["solidification"].get("heat_only_since_s") or times[-1]
     at_end = np.searchsorted(times, flow_end, side="right") - 1
-    st = "on" if tomllib.loads(run.resolved_case_path.read_text())["sph"]["surface_tension"] \
-        else "off"
+    st = surface_tension(run)
     rows = []
     for name in WALLS:
         rows.append(f"| {st} | {name} | {first_time(times, share[name], 1e-9)} "
@@ -91,8 +91,7 @@ def figure(dirs, picture, times=(0.2, 0.3, 0.45, 0.6)):
                              squeeze=False)
     for row, d in zip(axes, dirs):
         run = RunFolder(d)
-        st = "on" if tomllib.loads(run.resolved_case_path.read_text())["sph"]["surface_tension"] \
-            else "off"
+        st = surface_tension(run)
         frame_times = run.frame_times()
         for ax, t in zip(row, times):
             k = int(np.argmin(np.abs(frame_times - t)))

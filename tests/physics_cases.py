@@ -163,13 +163,19 @@ def pour_tank(stop="time", end_time=0.6, spacing=0.002, **inlet):
         "sph": {"spacing": spacing}, "inlet": spec, "output": {"fps": 20}})
 
 
+def export_mm(solid, path):
+    """A manifold3d solid built in metres, written as an STL in millimetres."""
+    import trimesh
+    mesh = solid.to_mesh()
+    trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * 1000.0,
+                    faces=mesh.tri_verts).export(path)
+
+
 def torricelli_mould(path, dx=0.0015):
     """STL (mm) of a mould body for Torricelli's tank: a tank 150 mm wide, open at the top, whose
     3 dx thick floor has a 6 dx slot in the middle, over a closed catch chamber 20 mm tall. Returns
     the heights (m) of the tank floor's top and underside. Needs manifold3d (test extra)."""
     import manifold3d as mf
-    import trimesh
-    mm = 1000.0
     floor_top, floor_bottom = 0.030, 0.030 - 3 * dx
     body = mf.Manifold.cube([0.170, 0.010, 0.080]).translate([0, -0.005, 0])
     tank = mf.Manifold.cube([0.150, 0.020, 0.060]).translate([0.010, -0.010, floor_top])
@@ -178,9 +184,7 @@ def torricelli_mould(path, dx=0.0015):
     chamber = mf.Manifold.cube([0.150, 0.020, floor_bottom - 0.004]).translate([0.010, -0.010, 0.004])
     # the slab is 10 mm deep in y; the cut-outs run through it, which a 2D section (y = 0) ignores
     solid = body - tank - slot - chamber
-    mesh = solid.to_mesh()
-    tm = trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * mm, faces=mesh.tri_verts)
-    tm.export(path)
+    export_mm(solid, path)
     return floor_top, floor_bottom
 
 
@@ -254,8 +258,6 @@ def capillary_slots_mould(path, narrow=0.003, wide=0.006, apart=0.010):
     joined at the bottom by a channel 4 mm high under the `apart` thick wall between them.
     Returns the slots' x ranges (m). Needs manifold3d (test extra)."""
     import manifold3d as mf
-    import trimesh
-    mm = 1000.0
     narrow_x = (0.0, narrow)
     wide_x = (narrow + apart, narrow + apart + wide)
     body = mf.Manifold.cube([wide_x[1] + 0.012, 0.010, 0.056]).translate([-0.006, -0.005, -0.006])
@@ -263,8 +265,7 @@ def capillary_slots_mould(path, narrow=0.003, wide=0.006, apart=0.010):
             for x0, x1 in (narrow_x, wide_x)]
     channel = mf.Manifold.cube([wide_x[1], 0.020, 0.004]).translate([0.0, -0.010, 0.0])
     solid = body - cuts[0] - cuts[1] - channel
-    mesh = solid.to_mesh()
-    trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * mm, faces=mesh.tri_verts).export(path)
+    export_mm(solid, path)
     return narrow_x, wide_x
 
 

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from physics_cases import export_mm
 from taichi_cast.case import case_from_dict
 from taichi_cast.case.materials import PRESETS
 from taichi_cast.simulation import Simulation
@@ -14,13 +15,10 @@ def fluidity_mould(path):
     """STL (mm) of a fluidity test: a reservoir 10 mm wide over a thin channel 2 mm (4 dx) high
     and 30 mm long, closed at its far end. Needs manifold3d (test extra)."""
     import manifold3d as mf
-    import trimesh
     body = mf.Manifold.cube([0.050, 0.010, 0.032]).translate([0.0, -0.005, 0.0])
     reservoir = mf.Manifold.cube([0.010, 0.020, 0.030]).translate([0.005, -0.010, 0.004])
     channel = mf.Manifold.cube([0.035, 0.020, 0.002]).translate([0.005, -0.010, 0.004])
-    mesh = (body - reservoir - channel).to_mesh()
-    trimesh.Trimesh(vertices=mesh.vert_properties[:, :3] * 1000.0,
-                    faces=mesh.tri_verts).export(path)
+    export_mm(body - reservoir - channel, path)
 
 
 def fluidity_case(stl, pour_temperature, die_temperature=250.0, end_time=0.12):
