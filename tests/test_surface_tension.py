@@ -79,3 +79,31 @@ def test_laplace_pressure_of_a_2d_droplet():
     # the steps: the sound speed's, none the capillary limit's (it is 10x longer here)
     bounds = sim.reports.time_step_bounds()
     assert bounds["mostly"] == "sound_speed" and bounds["bound_by"]["capillary"] == 0
+
+
+def test_the_memory_estimate_counts_the_surface_tensions_members():
+    """The set-up's memory check (setup/resolve.estimate) counts the unit normal and curvature
+    that the surface tension adds to each particle: the state (twice, for sorting) and the work
+    struct, as solver/fields.py lays them out in 3D."""
+    import taichi as ti
+
+    from taichi_cast.memory import SURFACE_TENSION_BYTES
+    from taichi_cast.setup.resolve import estimate
+
+    def member_bytes(struct_type):
+        total = 0
+        for dtype in struct_type.members.values():
+            words = getattr(dtype, "n", 1) * getattr(dtype, "m", 1)
+            total += words * (8 if getattr(dtype, "dtype", dtype) in (ti.f64, ti.i64) else 4)
+        return total
+
+    per_particle = {}
+    for on in (False, True):
+        f = Simulation(droplet(2.0, dim=3, surface_tension=on)).fields
+        per_particle[on] = 2 * member_bytes(f.state_t) + member_bytes(f.work_t)
+    assert per_particle[True] - per_particle[False] == SURFACE_TENSION_BYTES
+    case = droplet(2.0, dim=3)
+    plain = droplet(2.0, dim=3, surface_tension=False)
+    n = estimate(case)["particles_fluid"]
+    added = estimate(case)["memory_bytes"] - estimate(plain)["memory_bytes"]
+    assert added == n * SURFACE_TENSION_BYTES

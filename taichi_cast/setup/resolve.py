@@ -13,7 +13,7 @@ import numpy as np
 from ..case import Case
 from ..case.models import INTERFACE_TABLES
 from ..errors import CaseError, ResourceError
-from ..memory import BYTES_PER_PARTICLE, neighbour_grid_bytes
+from ..memory import bytes_per_particle, neighbour_grid_bytes
 from ..case.materials import (PhaseLaw, TableError, TableLaw, default_interface_htc,
                               material_law)
 from ..sph_kernel import SUPPORT_FACTOR, dwdr_numpy, w_numpy
@@ -486,7 +486,8 @@ def estimate(case: Case, sampled=None) -> dict:
     cells = 1
     for a, b in zip(lo, hi):
         cells *= int(math.ceil((b - a + 2 * margin) / res.cell_size))
-    mem = (n_fluid + n_wall) * BYTES_PER_PARTICLE + neighbour_grid_bytes(cells, n_fluid + n_wall)
+    mem = ((n_fluid + n_wall) * bytes_per_particle(res.surface_tension)
+           + neighbour_grid_bytes(cells, n_fluid + n_wall))
     return {"particles_fluid": n_fluid, "particles_wall": n_wall, "cells": cells,
             "memory_bytes": int(mem)}
 
