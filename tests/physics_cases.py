@@ -304,3 +304,87 @@ def capillary_apexes(sim, slots):
         band = x[inside & (x[:, 1] < apex - 0.002) & (x[:, 1] > apex - 0.004), 0]
         widths.append(float(band.max() - band.min()) + dx if len(band) else float("nan"))
     return tops, widths
+
+
+def sessile_drop(contact_angle, side_in_dx=16, spacing=5e-4, end_time=0.15, dim=2):
+    """A square (a cube) of A356 of side_in_dx spacings set on a flat plate of a mould material
+    that it wets at contact_angle degrees (silica sand's preset with the angle given; None: sand
+    as it is, not wetted), under gravity; alpha = 0.1 lets it come to rest. 16 spacings at
+    0.5 mm: a Bond number rho g R^2 / sigma of 0.5 for the disc of its area."""
+    side = side_in_dx * spacing
+    room = 3.0 * side
+    lower = [-room] * (dim - 1) + [0.0]
+    upper = [room] * (dim - 1) + [2.0 * room]
+    return case_from_dict({
+        "schema": 1, "name": "sessile_drop", "dim": dim, "end_time": end_time,
+        "gravity": [0.0] * (dim - 1) + [-9.81],
+        "domain": {"lower": lower, "upper": upper, "walls": "box",
+                   "wall_faces": ["-y" if dim == 2 else "-z"]},
+        "sph": {"spacing": spacing, "surface_tension": True, "artificial_viscosity": 0.1,
+                "sound_speed": 20.0},
+        "materials": ({} if contact_angle is None else
+                      {"plate": {"base": "silica_sand", "contact_angle": float(contact_angle)}}),
+        "mould": {"material": "silica_sand" if contact_angle is None else "plate"},
+        "fluid": [{"material": "a356", "lower": [-side / 2] * (dim - 1) + [0.0],
+                   "upper": [side / 2] * (dim - 1) + [side], "temperature": 700.0}],
+        "thermal": {"enabled": False},
+    })
+
+
+def sessile_profile(apex_curvature, contact_angle, capillary_length):
+    """A 2D sessile drop's Young-Laplace profile (a long ridge: the plane section), from its
+    apex down to where its surface meets the plate at contact_angle (radians): the surface's
+    curvature grows with the depth y below the apex, d phi / ds = kappa_0 + y / l_c^2, phi the
+    surface's angle from the horizontal, s the length along it. Returns the half-width of its
+    base, its height and its area."""
+    from scipy.integrate import solve_ivp
+
+    def rates(s, u):
+        x, y, phi, half_area = u
+        return [math.cos(phi), math.sin(phi), apex_curvature + y / capillary_length ** 2,
+                x * math.sin(phi)]
+
+    def at_the_plate(s, u):
+        return u[2] - contact_angle
+    at_the_plate.terminal = True
+    span = 10.0 / apex_curvature + 100.0 * capillary_length
+    sol = solve_ivp(rates, [0.0, span], [0.0, 0.0, 0.0, 0.0], events=at_the_plate,
+                    rtol=1e-10, atol=1e-13, max_step=capillary_length / 50.0)
+    x, y, _, half_area = sol.y_events[0][0]
+    return x, y, 2.0 * half_area
+
+
+def sessile_shape(area, contact_angle, capillary_length):
+    """The 2D sessile drop of this cross-section area at contact_angle (radians): its base's
+    half-width and its height (Young-Laplace; the apex curvature found by its area)."""
+    from scipy.optimize import brentq
+    log_k = brentq(lambda lk: sessile_profile(math.exp(lk), contact_angle,
+                                              capillary_length)[2] - area,
+                   math.log(1e-7 / capillary_length), math.log(1e4 / capillary_length))
+    x, y, _ = sessile_profile(math.exp(log_k), contact_angle, capillary_length)
+    return x, y
+
+
+def sessile_angle(area, measure, value, capillary_length):
+    """The contact angle (degrees) of the 2D sessile drop of this area whose base half-width
+    (measure 0) or height (1) is value: None where no angle in 5-179.5 degrees gives it."""
+    from scipy.optimize import brentq
+
+    def miss(theta):
+        return sessile_shape(area, theta, capillary_length)[measure] - value
+    lo, hi = math.radians(5.0), math.radians(179.5)
+    if miss(lo) * miss(hi) > 0:
+        return None
+    return math.degrees(brentq(miss, lo, hi))
+
+
+def sessile_measure(sim):
+    """A resting 2D drop's base half-width and height above the plate (the plate's face at
+    y = 0; the particles' surfaces half a spacing beyond the outermost centres), and its area."""
+    from taichi_cast.kinds import FLUID
+    snap = sim.snapshot()
+    x = snap["x"][snap["kind"] == FLUID]
+    dx = sim.res.dx
+    bottom = x[:, 1] < x[:, 1].min() + 0.5 * dx
+    half_base = 0.5 * (x[bottom, 0].max() - x[bottom, 0].min()) + 0.5 * dx
+    return half_base, x[:, 1].max() + 0.5 * dx, len(x) * dx * dx

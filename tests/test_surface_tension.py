@@ -107,3 +107,39 @@ def test_the_memory_estimate_counts_the_surface_tensions_members():
     n = estimate(case)["particles_fluid"]
     added = estimate(case)["memory_bytes"] - estimate(plain)["memory_bytes"]
     assert added == n * SURFACE_TENSION_BYTES
+
+
+def _plate(angle):
+    from physics_cases import sessile_drop
+    return sessile_drop(angle)
+
+
+def test_the_contact_angle_comes_from_the_mould_material():
+    assert resolve(_plate(90.0)).contact_angle == 90.0
+    # sand, as aluminium does not wet it: no angle, the walls are not wetted
+    assert resolve(_plate(None)).contact_angle is None
+    # an angle the contact line force does not reach: the error names it and the way out
+    with pytest.raises(CaseError, match=r"contact_angle = 150.0.*0 to 120 degrees.*leave it unset"):
+        resolve(_plate(150.0))
+
+
+@pytest.mark.slow
+def test_a_drop_on_a_plate_settles_to_its_contact_angle():
+    """A square of A356 on a plate wetted at 90 degrees settles to the Young-Laplace drop of
+    that angle: its base and its height each give the angle within 15 degrees (measured 92.6
+    and 85.8 at 16 spacings; benchmarks/sessile_drop.py has 60-150)."""
+    from physics_cases import sessile_angle, sessile_measure
+    end = 0.15
+    sim = Simulation(_plate(90.0).model_copy(update={"end_time": end}))
+    rows = []
+    for k in range(1, 16):
+        sim.advance_to(end * k / 15)
+        if k > 10:
+            rows.append(sessile_measure(sim))
+    half_base, height, area = np.mean(rows, axis=0)
+    lc = math.sqrt(0.87 / (PRESETS["a356"].density * 9.81))
+    by_base = sessile_angle(area, 0, half_base, lc)
+    by_height = sessile_angle(area, 1, height, lc)
+    print(f"90 degrees asked: {by_base:.1f} from the base, {by_height:.1f} from the height")
+    assert abs(by_base - 90.0) < 15.0 and abs(by_height - 90.0) < 15.0
+    assert np.ptp(np.array(rows)[:, 1]) < 0.5 * sim.res.dx        # at rest

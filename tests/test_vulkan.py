@@ -93,10 +93,12 @@ def _run_both(tmp_path_factory, name, case, *extra):
 def dambreak_3d(vulkan, tmp_path_factory):
     # rendered, so that the renderer's test below has frames to draw on both archs; with the
     # surface tension on, so that its pass (and the normals and curvatures it keeps in the state
-    # struct, f64 tree and all) runs on both
+    # struct, f64 tree and all) runs on both, with the contact line force of a wetted tank
     return _run_both(tmp_path_factory, "dambreak_3d", MOULDS / "dambreak_3d.toml", "--quick",
                      "--end-time", "0.01", "--set", "output.fps=200", "--set",
-                     "sph.surface_tension=true", "--no-render")
+                     "sph.surface_tension=true", "--set", 'materials.tank.base="silica_sand"',
+                     "--set", "materials.tank.contact_angle=90", "--set",
+                     'mould.material="tank"', "--no-render")
 
 
 def _agree(runs, dx, centroid_tol, position_tol):

@@ -74,6 +74,10 @@ class Material:
     feeding_solid_fraction: float = 0.7
     # of a melt against its own vapour or air, N/m (sph.surface_tension; 0: not known)
     surface_tension: float = 0.0
+    # a melt's contact angle on this mould material, degrees, up to CONTACT_ANGLE_MAX
+    # (sph.surface_tension: the contact line force); None: the walls are not wetted (160-180
+    # degrees by the sessile drop method, docs/validation.md), as aluminium and sand
+    contact_angle: float | None = None
     sources: dict = field(default_factory=dict, compare=False)
 
     def with_overrides(self, **overrides) -> "Material":
@@ -118,6 +122,11 @@ class Material:
                        f"(0, 1]; about 0.2-0.3 for aluminium alloys")
         if not (self.surface_tension >= 0.0 and math.isfinite(self.surface_tension)):
             out.append(f"surface_tension = {self.surface_tension}: must be >= 0 N/m (A356 0.87)")
+        if self.contact_angle is not None and not 0.0 < self.contact_angle <= CONTACT_ANGLE_MAX:
+            out.append(f"contact_angle = {self.contact_angle}: the contact line force holds a "
+                       f"melt's angle on the mould from 0 to {CONTACT_ANGLE_MAX:.0f} degrees "
+                       f"(docs/validation.md); for a mould the melt does not wet (aluminium on "
+                       f"sand, 140-160 degrees) leave it unset: the walls are then not wetted")
         if (self.liquidus is None) != (self.solidus is None):
             out.append("give both solidus and liquidus (equal for a pure metal), or neither")
         elif self.liquidus is not None:
@@ -223,6 +232,10 @@ _SIGMA_AL = ("liquid aluminium with its oxide film: 0.865 N/m (Garcia-Cordovilla
 _SIGMA_STEEL = ("about 1.9 N/m for pure liquid iron at its melting point (Keene 1993, Int. Mater. "
                 "Rev. 38:157), lowered by dissolved sulphur and oxygen to some 1.2-1.7 N/m in "
                 "commercial steels (Su, Li & Mills 2005, J. Mater. Sci. 40:2201): 1.6 N/m taken")
+# the largest contact angle the contact line force reaches (solver/capillary.py): measured
+# within the 15 degrees of issue 31 at 60, 90 and 120, 18-24 short at 135, with the drop 16
+# spacings across (benchmarks/sessile_drop.py; 10 short at 24)
+CONTACT_ANGLE_MAX = 120.0
 PRESETS: dict[str, Material] = {
     "water": Material(
         name="water", density=998.2, viscosity=1.002e-3, conductivity=0.598,

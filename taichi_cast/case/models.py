@@ -111,6 +111,10 @@ class MaterialSpec(_Strict):
                           "about 0.7); a liquid region beyond it is cut off")
     surface_tension: Optional[float] = Field(
         None, ge=0, description="of a melt, N/m (A356 0.87; used with sph.surface_tension)")
+    contact_angle: Optional[float] = Field(
+        None, gt=0, le=180, description="of a mould material: a melt's contact angle on it, "
+                                        "degrees, up to 120 (used with sph.surface_tension); "
+                                        "none: the walls are not wetted, as sand by aluminium")
 
     @field_validator("base")
     @classmethod

@@ -118,6 +118,9 @@ class Resolved:
     lattice_sum: float = 1.0           # dx^d sum_k W(|k| dx, h0): eq. (18) on the lattice / rho0
     surface_tension: bool = False      # sph.surface_tension: the continuum surface force
     dt_capillary: float = 1e30         # capillary-wave limit 0.25 sqrt(rho h^3 / (2 pi sigma))
+    # the melt's contact angle on the mould, degrees (its material's contact_angle, with
+    # sph.surface_tension): the contact line force; None: walls not wetted (capillary.py)
+    contact_angle: float | None = None
     # the case's own numbers that the solvers and the read-outs use (resolve_case_numbers), so
     # that a solver is built from resolved numbers and fields only, never from the case
     domain_lower: tuple = ()           # the domain box (an STL mould's: its sampled lattice), m
@@ -336,6 +339,9 @@ def resolve_surface_tension(case: Case, res: Resolved, mats):
     res.materials.sigma[:-1] = sigma
     res.dt_capillary = 0.25 * math.sqrt(float(np.min(res.materials.rho0[:-1])) * res.h0 ** 3
                                         / (2.0 * math.pi * float(np.max(sigma))))
+    if case.mould is not None and case.mould.material is not None:
+        angle = case.material(case.mould.material).contact_angle
+        res.contact_angle = None if angle is None else float(angle)
 
 
 SURFACE_COLOUR = 0.95   # melt whose colour sum (neighbour volumes x W, walls included) is below

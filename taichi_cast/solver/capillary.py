@@ -3,7 +3,14 @@ force on the free surface's top row, computed inside the flow's fused rates pass
 `sums` for each pair and `force` once per particle, one pass a step). The unit normals and
 curvatures it takes from the neighbours are the previous step's, kept in the state struct (the
 pass writes the new ones to the work struct; flow.py's integrate moves them over).
+
+Wetting: where the mould material has a contact angle, the walls count as melt in the colour
+gradient (so melt against a wall is no free surface) and a contact line force pulls the line
+where the free surface meets a wall towards that angle; without one the walls are left out of
+the colour (melt meets them as a surface that does not wet them).
 """
+
+import math
 
 import taichi as ti
 
@@ -26,26 +33,33 @@ class SurfaceTension:
         self.dx = float(res.dx)
         self.particle_volume = float(res.particle_volume)
         self.surface_delta = 1.0 / float(res.surface_kappa)
+        self.contact_line = res.contact_angle is not None
+        self.cos_contact = math.cos(math.radians(res.contact_angle or 180.0))
+        # the line's delta function: the free surface's and the wall's colour gradients, each
+        # of which integrates across its flat face to the free-surface factor
+        self.line_delta = 1.0 / float(res.surface_kappa) ** 2
 
     @staticmethod
     def pair_members(vec):
         """What the rates pass carries per particle for it: the melt's colour gradient, i's last
         unit normal, the curvature's sums over the neighbours on the free surface's top row,
-        and their normals' sum."""
+        and their normals' sum, and the walls' colour gradient (for the contact line)."""
         return dict(st_n=vec, st_nhat=vec, st_div=ti.f32, st_wsum=ti.f32, st_ksum=ti.f32,
-                    st_nsum=vec)
+                    st_nsum=vec, st_wall=vec)
 
     @ti.func
     def sums(self, kind_j, j, r, h, grad, acc: ti.template()):
         """The continuum surface force's pair sums (docs/model.md 'Surface tension'), from the
         unit normals n^ and curvatures the last pass left on the free surface's top row:
-        the colour gradient n_i = -sum_j V grad_i W_ij over the melt (outward; the walls are
-        not in it: melt meets them as a surface that does not wet them, a contact angle of 180
-        degrees), the divergence sum_j V (n^_j - n^_i) . grad_i W_ij and the
+        the colour gradient n_i = -sum_j V grad_i W_ij over the melt (outward; without a contact
+        angle the walls are not in it: melt meets them as a surface that does not wet them),
+        the walls' sum_j grad_i W_ij, the divergence sum_j V (n^_j - n^_i) . grad_i W_ij and the
         kernel sum sum_j V W_ij over the top row (Morris 2000, Int. J. Numer. Meth. Fluids
         33:333, eq. 18), the row's curvatures weighted by W, and the sum of W n^_j."""
         if kind_j != WALL:
             acc.st_n -= self.particle_volume * grad
+        elif ti.static(self.contact_line):
+            acc.st_wall += grad
         if kind_j == FLUID:
             nhat_j = self.f.state.normal[j]
             w = w_cubic(r, h, self.dim)
@@ -77,6 +91,9 @@ class SurfaceTension:
           e-folded in 18 ms instead of 24).
         Writes i's unit normal and curvature (zero off the row) for the next pass."""
         n = acc.st_n
+        wall_gradient = self.particle_volume * acc.st_wall
+        if ti.static(self.contact_line):
+            n -= wall_gradient             # the walls count as melt: the free surface's alone
         size = n.norm()
         h = self.f.work.h[i]
         nhat = ti.Vector.zero(ti.f32, self.dim)
@@ -94,6 +111,36 @@ class SurfaceTension:
                 mean_normal = mean_normal / ti.max(mean_normal.norm(), 1e-12)
                 force = -(self.f.mat.sigma[m] / acc.rho * kappa * self.surface_delta
                           * n.dot(mean_normal)) * mean_normal
+            if ti.static(self.contact_line):
+                force += self.contact_line_force(self.f.mat.sigma[m] / acc.rho, h, n, size,
+                                                 wall_gradient)
         self.f.work.surface_normal[i] = nhat
         self.f.work.surface_curvature[i] = curvature
+        return force
+
+    @ti.func
+    def contact_line_force(self, sigma_over_rho, h, n, size, wall_gradient):
+        """The contact line force (Huber et al. 2016, J. Comput. Phys. 310:459):
+        f = sigma (cos theta_e - cos theta) t^ delta_line, the unbalanced Young force where the
+        free surface meets a wall, on top-row melt within a wall's reach (the walls' colour
+        gradient |grad c_w| h above SURFACE_FORCE_GRADIENT, as for the row), with
+        - cos theta = n^ . n_w, n^ the free surface's unit normal, n_w the wall's into the melt
+          (-grad c_w / |grad c_w|): the angle the surface makes with the wall through the melt;
+        - t^ the part of n^ along the wall, normalised: the way the line moves as it spreads;
+        - delta_line = |grad c| |grad c_w| / S^2, each colour gradient's integral across its
+          flat face being S (setup/resolve.py free_surface_factor).
+        Where the angle is larger than theta_e the line is pushed out, where smaller pulled in,
+        so delta_line's error scales the force, not the angle it rests at; measured within 15
+        degrees at 60-120, short above (case/materials.py CONTACT_ANGLE_MAX)."""
+        force = ti.Vector.zero(ti.f32, self.dim)
+        wall = wall_gradient.norm()
+        if wall * h > SURFACE_FORCE_GRADIENT:
+            n_wall = -wall_gradient / wall
+            nhat = n / size
+            cos_theta = nhat.dot(n_wall)
+            along = nhat - cos_theta * n_wall
+            along_size = along.norm()
+            if along_size > 1e-6:
+                force = (sigma_over_rho * (self.cos_contact - cos_theta) * size * wall
+                         * self.line_delta / along_size) * along
         return force
