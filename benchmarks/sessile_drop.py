@@ -20,19 +20,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
-from physics_cases import sessile_angle, sessile_drop, sessile_measure, sessile_shape  # noqa: E402
+from physics_cases import sessile_settle, sessile_shape  # noqa: E402
 
 from taichi_cast.case import materials  # noqa: E402
-from taichi_cast.case.materials import PRESETS  # noqa: E402
-from taichi_cast.simulation import Simulation  # noqa: E402
-
-A356 = PRESETS["a356"]
-CAPILLARY_LENGTH = math.sqrt(A356.surface_tension / (A356.density * 9.81))
 
 
 def check_reference():
@@ -45,19 +38,6 @@ def check_reference():
     print(f"reference: cap height {cap * 1e3:.5f} mm against R (1 - cos theta) "
           f"{radius * (1 - math.cos(theta)) * 1e3:.5f}; puddle {puddle * 1e3:.4f} mm against "
           f"2 l_c sin(theta / 2) {2e-3 * math.sin(math.radians(60.0)) * 1e3:.4f}")
-
-
-def settle(angle, side, spacing, end_time, samples=30):
-    sim = Simulation(sessile_drop(angle, side_in_dx=side, spacing=spacing, end_time=end_time))
-    rows = []
-    for k in range(1, samples + 1):
-        sim.advance_to(end_time * k / samples)
-        if k > 2 * samples // 3:
-            rows.append(sessile_measure(sim))
-    half_base, height, area = np.mean(rows, axis=0)
-    spread = np.ptp(np.array(rows)[:, :2], axis=0)
-    return (sessile_angle(area, 0, half_base, CAPILLARY_LENGTH),
-            sessile_angle(area, 1, height, CAPILLARY_LENGTH), half_base, height, spread, area)
 
 
 def main():
@@ -80,8 +60,8 @@ def main():
     for asked in args.angles:
         angle = None if asked == "none" else float(asked)
         t0 = time.perf_counter()
-        by_base, by_height, half_base, height, spread, area = settle(angle, args.side,
-                                                                     args.spacing, args.end_time)
+        by_base, by_height, half_base, height, spread, _ = sessile_settle(
+            angle, args.end_time, 30, side_in_dx=args.side, spacing=args.spacing)
         dx = args.spacing
         print(f"| {asked} | {args.side} | {fmt(by_base)} | {fmt(by_height)} | "
               f"{half_base / dx:.2f}, {height / dx:.2f} | {spread[0] / dx:.2f}, "

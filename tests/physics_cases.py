@@ -388,3 +388,23 @@ def sessile_measure(sim):
     bottom = x[:, 1] < x[:, 1].min() + 0.5 * dx
     half_base = 0.5 * (x[bottom, 0].max() - x[bottom, 0].min()) + 0.5 * dx
     return half_base, x[:, 1].max() + 0.5 * dx, len(x) * dx * dx
+
+
+def sessile_settle(contact_angle, end_time, samples, **drop):
+    """Run the sessile drop to end_time in `samples` steps and measure it over the last third:
+    the angles its mean base half-width and height give (sessile_angle; the capillary length
+    of A356), those means, their spread (largest less smallest) and the drop's area."""
+    from taichi_cast.case.materials import PRESETS
+    from taichi_cast.simulation import Simulation
+    a356 = PRESETS["a356"]
+    capillary_length = math.sqrt(a356.surface_tension / (a356.density * 9.81))
+    sim = Simulation(sessile_drop(contact_angle, end_time=end_time, **drop))
+    rows = []
+    for k in range(1, samples + 1):
+        sim.advance_to(end_time * k / samples)
+        if k > 2 * samples // 3:
+            rows.append(sessile_measure(sim))
+    half_base, height, area = np.mean(rows, axis=0)
+    spread = np.ptp(np.array(rows)[:, :2], axis=0)
+    return (sessile_angle(area, 0, half_base, capillary_length),
+            sessile_angle(area, 1, height, capillary_length), half_base, height, spread, area)

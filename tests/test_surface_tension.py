@@ -128,18 +128,8 @@ def test_a_drop_on_a_plate_settles_to_its_contact_angle():
     """A square of A356 on a plate wetted at 90 degrees settles to the Young-Laplace drop of
     that angle: its base and its height each give the angle within 15 degrees (measured 92.6
     and 85.8 at 16 spacings; benchmarks/sessile_drop.py has 60-150)."""
-    from physics_cases import sessile_angle, sessile_measure
-    end = 0.15
-    sim = Simulation(_plate(90.0).model_copy(update={"end_time": end}))
-    rows = []
-    for k in range(1, 16):
-        sim.advance_to(end * k / 15)
-        if k > 10:
-            rows.append(sessile_measure(sim))
-    half_base, height, area = np.mean(rows, axis=0)
-    lc = math.sqrt(0.87 / (PRESETS["a356"].density * 9.81))
-    by_base = sessile_angle(area, 0, half_base, lc)
-    by_height = sessile_angle(area, 1, height, lc)
+    from physics_cases import sessile_settle
+    by_base, by_height, _, _, spread, _ = sessile_settle(90.0, end_time=0.15, samples=15)
     print(f"90 degrees asked: {by_base:.1f} from the base, {by_height:.1f} from the height")
     assert abs(by_base - 90.0) < 15.0 and abs(by_height - 90.0) < 15.0
-    assert np.ptp(np.array(rows)[:, 1]) < 0.5 * sim.res.dx        # at rest
+    assert spread[1] < 0.25e-3                      # at rest: its height moves by under dx / 2
