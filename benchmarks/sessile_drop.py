@@ -5,14 +5,15 @@ docs/validation.md ("Surface tension", wetting).
 The reference: a resting drop's surface satisfies the Young-Laplace equation, its curvature
 growing with the depth below its apex by rho g / sigma, and meets the plate at the contact
 angle. For the drop's area each angle gives one base width and one height
-(tests/physics_cases.py sessile_shape, checked here against its two limits: a circular cap
-without gravity, a puddle 2 l_c sin(theta / 2) high). The measured base half-width and height
+(tests/physics_cases.py sessile_shape, checked here against its limits: a circular cap
+without gravity, a puddle 2 l_c sin(theta / 2) high; with --dim 3 the axisymmetric drop, its
+cap checked). The measured base half-width and height
 give an angle each (the sessile drop method of the wetting literature). The drop: a square of 16
 spacings of A356 set on the plate (a Bond number of 0.5), alpha = 0.1, measured as the mean over
 the last third of 0.3 s.
 
     python benchmarks/sessile_drop.py [--angles none 60 90 120 135 150] [--side 16]
-        [--spacing 0.0005] [--end-time 0.3]
+        [--spacing 0.0005] [--end-time 0.3] [--dim 2]
 """
 import argparse
 import math
@@ -38,6 +39,13 @@ def check_reference():
     print(f"reference: cap height {cap * 1e3:.5f} mm against R (1 - cos theta) "
           f"{radius * (1 - math.cos(theta)) * 1e3:.5f}; puddle {puddle * 1e3:.4f} mm against "
           f"2 l_c sin(theta / 2) {2e-3 * math.sin(math.radians(60.0)) * 1e3:.4f}")
+    # 3D: a spherical cap of this volume, V = pi R^3 (2 - 3 cos + cos^3) / 3
+    volume = 1e-9
+    radius = (3.0 * volume / (math.pi * (2.0 - 3.0 * math.cos(theta) + math.cos(theta) ** 3))
+              ) ** (1.0 / 3.0)
+    _, cap = sessile_shape(volume, theta, 1.0, dim=3)
+    print(f"reference 3D: cap height {cap * 1e3:.5f} mm against "
+          f"{radius * (1 - math.cos(theta)) * 1e3:.5f}")
 
 
 def main():
@@ -47,6 +55,7 @@ def main():
     ap.add_argument("--side", type=int, default=16, help="the square's side, spacings")
     ap.add_argument("--spacing", type=float, default=5e-4)
     ap.add_argument("--end-time", type=float, default=0.3)
+    ap.add_argument("--dim", type=int, choices=(2, 3), default=2)
     args = ap.parse_args()
     # the angles above the largest a case may ask for too: the table shows why it is the largest
     materials.CONTACT_ANGLE_MAX = 180.0
@@ -61,7 +70,7 @@ def main():
         angle = None if asked == "none" else float(asked)
         t0 = time.perf_counter()
         by_base, by_height, half_base, height, spread, _ = sessile_settle(
-            angle, args.end_time, 30, side_in_dx=args.side, spacing=args.spacing)
+            angle, args.end_time, 30, side_in_dx=args.side, spacing=args.spacing, dim=args.dim)
         dx = args.spacing
         print(f"| {asked} | {args.side} | {fmt(by_base)} | {fmt(by_height)} | "
               f"{half_base / dx:.2f}, {height / dx:.2f} | {spread[0] / dx:.2f}, "

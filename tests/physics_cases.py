@@ -331,18 +331,23 @@ def sessile_drop(contact_angle, side_in_dx=16, spacing=5e-4, end_time=0.15, dim=
     })
 
 
-def sessile_profile(apex_curvature, contact_angle, capillary_length):
-    """A 2D sessile drop's Young-Laplace profile (a long ridge: the plane section), from its
-    apex down to where its surface meets the plate at contact_angle (radians): the surface's
-    curvature grows with the depth y below the apex, d phi / ds = kappa_0 + y / l_c^2, phi the
-    surface's angle from the horizontal, s the length along it. Returns the half-width of its
-    base, its height and its area."""
+def sessile_profile(apex_curvature, contact_angle, capillary_length, dim=2):
+    """A sessile drop's Young-Laplace profile from its apex down to where its surface meets the
+    plate at contact_angle (radians), phi the surface's angle from the horizontal, s the length
+    along it, y the depth below the apex: in 2D (a long ridge, its plane section)
+    d phi / ds = kappa_0 + y / l_c^2; in 3D (axisymmetric, x the distance from the axis) the
+    surface's other principal curvature sin(phi) / x joins it, 2 kappa_0 + y / l_c^2 - sin(phi) / x
+    (Bashforth & Adams 1883; kappa_0 the apex's curvature in each direction). Returns the
+    half-width (radius) of its base, its height and its area (volume)."""
     from scipy.integrate import solve_ivp
 
     def rates(s, u):
-        x, y, phi, half_area = u
-        return [math.cos(phi), math.sin(phi), apex_curvature + y / capillary_length ** 2,
-                x * math.sin(phi)]
+        x, y, phi, size = u
+        bend = apex_curvature + y / capillary_length ** 2
+        if dim == 3:
+            bend += apex_curvature - (math.sin(phi) / x if x > 0.0 else apex_curvature)
+            return [math.cos(phi), math.sin(phi), bend, math.pi * x * x * math.sin(phi)]
+        return [math.cos(phi), math.sin(phi), bend, 2.0 * x * math.sin(phi)]
 
     def at_the_plate(s, u):
         return u[2] - contact_angle
@@ -350,28 +355,30 @@ def sessile_profile(apex_curvature, contact_angle, capillary_length):
     span = 10.0 / apex_curvature + 100.0 * capillary_length
     sol = solve_ivp(rates, [0.0, span], [0.0, 0.0, 0.0, 0.0], events=at_the_plate,
                     rtol=1e-10, atol=1e-13, max_step=capillary_length / 50.0)
-    x, y, _, half_area = sol.y_events[0][0]
-    return x, y, 2.0 * half_area
+    x, y, _, size = sol.y_events[0][0]
+    return x, y, size
 
 
-def sessile_shape(area, contact_angle, capillary_length):
-    """The 2D sessile drop of this cross-section area at contact_angle (radians): its base's
-    half-width and its height (Young-Laplace; the apex curvature found by its area)."""
+def sessile_shape(size, contact_angle, capillary_length, dim=2):
+    """The sessile drop of this cross-section area (2D) or volume (3D) at contact_angle
+    (radians): its base's half-width (radius) and its height (Young-Laplace; the apex curvature
+    found by its size)."""
     from scipy.optimize import brentq
-    log_k = brentq(lambda lk: sessile_profile(math.exp(lk), contact_angle,
-                                              capillary_length)[2] - area,
+    log_k = brentq(lambda lk: sessile_profile(math.exp(lk), contact_angle, capillary_length,
+                                              dim)[2] - size,
                    math.log(1e-7 / capillary_length), math.log(1e4 / capillary_length))
-    x, y, _ = sessile_profile(math.exp(log_k), contact_angle, capillary_length)
+    x, y, _ = sessile_profile(math.exp(log_k), contact_angle, capillary_length, dim)
     return x, y
 
 
-def sessile_angle(area, measure, value, capillary_length):
-    """The contact angle (degrees) of the 2D sessile drop of this area whose base half-width
-    (measure 0) or height (1) is value: None where no angle in 5-179.5 degrees gives it."""
+def sessile_angle(size, measure, value, capillary_length, dim=2):
+    """The contact angle (degrees) of the sessile drop of this area (volume) whose base
+    half-width or radius (measure 0) or height (1) is value: None where no angle in 5-179.5
+    degrees gives it."""
     from scipy.optimize import brentq
 
     def miss(theta):
-        return sessile_shape(area, theta, capillary_length)[measure] - value
+        return sessile_shape(size, theta, capillary_length, dim)[measure] - value
     lo, hi = math.radians(5.0), math.radians(179.5)
     if miss(lo) * miss(hi) > 0:
         return None
@@ -379,15 +386,21 @@ def sessile_angle(area, measure, value, capillary_length):
 
 
 def sessile_measure(sim):
-    """A resting 2D drop's base half-width and height above the plate (the plate's face at
-    y = 0; the particles' surfaces half a spacing beyond the outermost centres), and its area."""
+    """A resting drop's base half-width (2D) or radius (3D: of the disc its bottom layer's
+    particles cover) and its height above the plate (the plate's face at 0; the particles'
+    surfaces half a spacing beyond the outermost centres), and its area (volume)."""
     from taichi_cast.kinds import FLUID
     snap = sim.snapshot()
     x = snap["x"][snap["kind"] == FLUID]
     dx = sim.res.dx
-    bottom = x[:, 1] < x[:, 1].min() + 0.5 * dx
-    half_base = 0.5 * (x[bottom, 0].max() - x[bottom, 0].min()) + 0.5 * dx
-    return half_base, x[:, 1].max() + 0.5 * dx, len(x) * dx * dx
+    dim = x.shape[1]
+    up = x[:, -1]
+    bottom = up < up.min() + 0.5 * dx
+    if dim == 2:
+        half_base = 0.5 * (x[bottom, 0].max() - x[bottom, 0].min()) + 0.5 * dx
+    else:
+        half_base = math.sqrt(bottom.sum() / math.pi) * dx
+    return half_base, up.max() + 0.5 * dx, len(x) * dx ** dim
 
 
 def sessile_settle(contact_angle, end_time, samples, **drop):
@@ -398,7 +411,8 @@ def sessile_settle(contact_angle, end_time, samples, **drop):
     from taichi_cast.simulation import Simulation
     a356 = PRESETS["a356"]
     capillary_length = math.sqrt(a356.surface_tension / (a356.density * 9.81))
-    sim = Simulation(sessile_drop(contact_angle, end_time=end_time, **drop))
+    case = sessile_drop(contact_angle, end_time=end_time, **drop)
+    sim = Simulation(case)
     rows = []
     for k in range(1, samples + 1):
         sim.advance_to(end_time * k / samples)
@@ -406,5 +420,6 @@ def sessile_settle(contact_angle, end_time, samples, **drop):
             rows.append(sessile_measure(sim))
     half_base, height, area = np.mean(rows, axis=0)
     spread = np.ptp(np.array(rows)[:, :2], axis=0)
-    return (sessile_angle(area, 0, half_base, capillary_length),
-            sessile_angle(area, 1, height, capillary_length), half_base, height, spread, area)
+    return (sessile_angle(area, 0, half_base, capillary_length, case.dim),
+            sessile_angle(area, 1, height, capillary_length, case.dim), half_base, height,
+            spread, area)
