@@ -75,7 +75,7 @@ class Material:
     # of a melt against its own vapour or air, N/m (sph.surface_tension; 0: not known)
     surface_tension: float = 0.0
     # a melt's contact angle on this mould material, degrees, up to CONTACT_ANGLE_MAX
-    # (sph.surface_tension: the contact line force); None: the walls are not wetted (160-180
+    # (sph.surface_tension: the contact line force); None: the walls are not wetted (180
     # degrees by the sessile drop method, docs/validation.md), as aluminium and sand
     contact_angle: float | None = None
     sources: dict = field(default_factory=dict, compare=False)
