@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from physics_cases import droplet, droplet_laplace, droplet_radius
+from physics_cases import droplet, droplet_laplace, droplet_radius, sessile_drop, sessile_settle
 from taichi_cast.case import case_from_dict
 from taichi_cast.case.materials import PRESETS
 from taichi_cast.errors import CaseError
@@ -109,18 +109,13 @@ def test_the_memory_estimate_counts_the_surface_tensions_members():
     assert added == n * SURFACE_TENSION_BYTES
 
 
-def _plate(angle):
-    from physics_cases import sessile_drop
-    return sessile_drop(angle)
-
-
 def test_the_contact_angle_comes_from_the_mould_material():
-    assert resolve(_plate(90.0)).contact_angle == 90.0
+    assert resolve(sessile_drop(90.0)).contact_angle == 90.0
     # sand, as aluminium does not wet it: no angle, the walls are not wetted
-    assert resolve(_plate(None)).contact_angle is None
+    assert resolve(sessile_drop(None)).contact_angle is None
     # an angle the contact line force does not reach: the error names it and the way out
     with pytest.raises(CaseError, match=r"contact_angle = 150.0.*0 to 120 degrees.*leave it unset"):
-        resolve(_plate(150.0))
+        resolve(sessile_drop(150.0))
 
 
 @pytest.mark.slow
@@ -128,7 +123,6 @@ def test_a_drop_on_a_plate_settles_to_its_contact_angle():
     """A square of A356 on a plate wetted at 90 degrees settles to the Young-Laplace drop of
     that angle: its base and its height each give the angle within 15 degrees (measured 92.6
     and 85.8 at 16 spacings; benchmarks/sessile_drop.py has 60-150)."""
-    from physics_cases import sessile_settle
     by_base, by_height, _, _, spread, _ = sessile_settle(90.0, end_time=0.15, samples=15)
     print(f"90 degrees asked: {by_base:.1f} from the base, {by_height:.1f} from the height")
     assert abs(by_base - 90.0) < 15.0 and abs(by_height - 90.0) < 15.0

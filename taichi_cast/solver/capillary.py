@@ -37,7 +37,7 @@ class SurfaceTension:
         self.cos_contact = math.cos(math.radians(res.contact_angle or 180.0))
         # the line's delta function: the free surface's and the wall's colour gradients, each
         # of which integrates across its flat face to the free-surface factor
-        self.line_delta = 1.0 / float(res.surface_kappa) ** 2
+        self.line_delta = self.surface_delta ** 2
 
     @staticmethod
     def pair_members(vec):
@@ -112,20 +112,21 @@ class SurfaceTension:
                 force = -(self.f.mat.sigma[m] / acc.rho * kappa * self.surface_delta
                           * n.dot(mean_normal)) * mean_normal
             if ti.static(self.contact_line):
-                force += self.contact_line_force(self.f.mat.sigma[m] / acc.rho, h, n, size,
+                force += self.contact_line_force(self.f.mat.sigma[m] / acc.rho, h, nhat, size,
                                                  wall_gradient)
         self.f.work.surface_normal[i] = nhat
         self.f.work.surface_curvature[i] = curvature
         return force
 
     @ti.func
-    def contact_line_force(self, sigma_over_rho, h, n, size, wall_gradient):
+    def contact_line_force(self, sigma_over_rho, h, nhat, size, wall_gradient):
         """The contact line force (Huber et al. 2016, J. Comput. Phys. 310:459):
         f = sigma (cos theta_e - cos theta) t^ delta_line, the unbalanced Young force where the
         free surface meets a wall, on top-row melt within a wall's reach (the walls' colour
         gradient |grad c_w| h above SURFACE_FORCE_GRADIENT, as for the row), with
-        - cos theta = n^ . n_w, n^ the free surface's unit normal, n_w the wall's into the melt
-          (-grad c_w / |grad c_w|): the angle the surface makes with the wall through the melt;
+        - cos theta = n^ . n_w, n^ the free surface's unit normal (size its colour gradient's
+          length), n_w the wall's into the melt (-grad c_w / |grad c_w|): the angle the
+          surface makes with the wall through the melt;
         - t^ the part of n^ along the wall, normalised: the way the line moves as it spreads;
         - delta_line = |grad c| |grad c_w| / S^2, each colour gradient's integral across its
           flat face being S (setup/resolve.py free_surface_factor).
@@ -136,7 +137,6 @@ class SurfaceTension:
         wall = wall_gradient.norm()
         if wall * h > SURFACE_FORCE_GRADIENT:
             n_wall = -wall_gradient / wall
-            nhat = n / size
             cos_theta = nhat.dot(n_wall)
             along = nhat - cos_theta * n_wall
             along_size = along.norm()
